@@ -1,10 +1,11 @@
-//! Encode + decode of one sample, 1 DoF and 3 DoF, against the cost of copying the frame.
+//! Encode + decode of one sample, 1 DoF and 3 DoF: `decode_into` reusing one `Message` (what a
+//! receive loop does) and `decode` returning a fresh one.
 //! Run: `cargo bench -p protocol --bench codec`.
 
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use protocol::{Axes, Expect, MAX_FRAME_BYTES, Message, Sample, decode, encode};
+use protocol::{Axes, Expect, MAX_FRAME_BYTES, Message, Sample, decode, decode_into, encode};
 
 fn sample(dof: usize) -> Sample {
     let v: Vec<f64> = (0..dof).map(|i| 1.0e-3 * (i as f64 + 1.0)).collect();
@@ -31,6 +32,15 @@ fn codec(c: &mut Criterion) {
             ..Expect::ANY
         };
         let mut buf = [0u8; MAX_FRAME_BYTES];
+        let mut received = Message::Sample(Sample::zeros(dof));
+        c.bench_function(&format!("codec/encode+decode_into/{dof}-dof"), |b| {
+            b.iter(|| {
+                let n = encode(7, black_box(&message), &mut buf).expect("encodes");
+                let header =
+                    decode_into(black_box(&buf[..n]), &expect, &mut received).expect("decodes");
+                black_box((header, &received));
+            })
+        });
         c.bench_function(&format!("codec/encode+decode/{dof}-dof"), |b| {
             b.iter(|| {
                 let n = encode(7, black_box(&message), &mut buf).expect("encodes");

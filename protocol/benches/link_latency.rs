@@ -1,23 +1,53 @@
 //! `link-latency`: round-trip time of a 1-DoF sample between two processes on loopback, for
-//! raw UDP (the floor), Zenoh over TCP and Zenoh over UDP, at 1 kHz and 10 kHz offered rate,
-//! all in one run. Run: `cargo bench -p protocol --bench link_latency [-- --json]`.
+//! raw UDP (the floor), Zenoh over TCP and Zenoh over UDP, and QUIC datagrams, at 1 kHz and
+//! 10 kHz offered rate, all in one run. Run:
+//! `cargo bench -p protocol --bench link_latency [-- --json] [--only udp,quic] [--rates 1000]`.
 //!
 //! The pinger sends encoded samples at absolute deadlines (sleeping to 60 µs before each, then
-//! spinning), spins for the echo for up to half a period after each send, and matches echoes by
+//! spinning), waits for the echo for up to half a period after each send, and matches echoes by
 //! sequence number, so a slow echo does not slow the offered rate. The echo process (this binary
-//! run with `--echo`) polls its link without sleeping and returns every frame unchanged.
-//! `zenoh-tcp-ll` is Zenoh's low-latency unicast transport (QoS off) on both sides. With
-//! `LINK_LATENCY_BLOCKING_ECHO=1` the Zenoh echo blocks on its receive queue instead.
+//! run with `--echo`) returns every frame unchanged. `zenoh-tcp-ll` is Zenoh's low-latency
+//! unicast transport (QoS off) on both sides.
+//!
+//! `--wait spin|block` (default `block`) is how both processes wait for a frame: `spin` polls
+//! without sleeping (the floor for raw UDP, but on two cores it starves the transports' own
+//! runtime threads), `block` sleeps in the kernel (UDP) or on the link's queue (Zenoh, QUIC),
+//! as a station's I/O thread does. `--wait both` runs each cell both ways. Zenoh runs with the
+//! stations' runtime layout (`protocol::zenoh_link::STATION_RUNTIME`) unless `ZENOH_RUNTIME`
+//! is set (`ZENOH_RUNTIME='()'` gives Zenoh's own default).
 
 use std::net::UdpSocket;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use protocol::keyexpr::TrialName;
+use protocol::quic_link::{QuicLink, QuicListener, QuicTimeouts, ServerIdentity};
 use protocol::zenoh_link::{ZenohConfig, ZenohLink};
 use protocol::{Expect, Frame, Link, MAX_FRAME_BYTES, Message, Role, Sample, decode};
 
 const WARMUP: usize = 1_000;
+
+/// How a process waits for the next frame.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Wait {
+    Spin,
+    Block,
+}
+
+impl Wait {
+    fn name(self) -> &'static str {
+        match self {
+            Wait::Spin => "spin",
+            Wait::Block => "block",
+        }
+    }
+
+    fn parse(s: &str) -> Option<Self> {
+        [Wait::Spin, Wait::Block]
+            .into_iter()
+            .find(|w| w.name() == s)
+    }
+}
 
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Transport {
@@ -25,14 +55,16 @@ enum Transport {
     ZenohTcp,
     ZenohTcpLowLatency,
     ZenohUdp,
+    Quic,
 }
 
 impl Transport {
-    const ALL: [Transport; 4] = [
+    const ALL: [Transport; 5] = [
         Transport::Udp,
         Transport::ZenohTcp,
         Transport::ZenohTcpLowLatency,
         Transport::ZenohUdp,
+        Transport::Quic,
     ];
 
     fn name(self) -> &'static str {
@@ -41,6 +73,7 @@ impl Transport {
             Transport::ZenohTcp => "zenoh-tcp",
             Transport::ZenohTcpLowLatency => "zenoh-tcp-ll",
             Transport::ZenohUdp => "zenoh-udp",
+            Transport::Quic => "quic",
         }
     }
 
@@ -53,6 +86,7 @@ impl Transport {
 enum End {
     Udp(UdpSocket),
     Zenoh(Box<ZenohLink>),
+    Quic(Box<QuicLink>),
 }
 
 impl End {
@@ -63,6 +97,9 @@ impl End {
             }
             End::Zenoh(z) => {
                 let _ = z.send_sample(frame);
+            }
+            End::Quic(q) => {
+                let _ = q.send_sample(frame);
             }
         }
     }
@@ -76,6 +113,36 @@ impl End {
                     .and_then(|n| Frame::from_slice(&buf[..n]).ok())
             }
             End::Zenoh(z) => z.try_recv_sample().ok().flatten(),
+            End::Quic(q) => q.try_recv_sample().ok().flatten(),
+        }
+    }
+
+    /// Waits up to `timeout` for a frame: polling (`Spin`) or asleep (`Block`).
+    fn recv_within(&mut self, wait: Wait, timeout: Duration) -> Option<Frame> {
+        if wait == Wait::Spin {
+            let until = Instant::now() + timeout;
+            loop {
+                if let Some(f) = self.try_recv() {
+                    return Some(f);
+                }
+                if Instant::now() >= until {
+                    return None;
+                }
+                std::hint::spin_loop();
+            }
+        }
+        let timeout = timeout.max(Duration::from_micros(1));
+        match self {
+            End::Udp(s) => {
+                let mut buf = [0u8; MAX_FRAME_BYTES];
+                s.set_nonblocking(false).expect("blocking");
+                s.set_read_timeout(Some(timeout)).expect("timeout");
+                let got = s.recv(&mut buf);
+                s.set_nonblocking(true).expect("nonblocking");
+                got.ok().and_then(|n| Frame::from_slice(&buf[..n]).ok())
+            }
+            End::Zenoh(z) => z.samples().recv_timeout(timeout).ok().flatten(),
+            End::Quic(q) => q.recv_sample_timeout(timeout).ok().flatten(),
         }
     }
 }
@@ -102,10 +169,37 @@ fn zenoh_end(transport: Transport, port: u16, role: Role, listen: bool) -> End {
     ))
 }
 
-/// One end of `transport` on loopback: UDP bound to `port` and talking to `peer_port`, or a
-/// Zenoh station (the slave listens on `zenoh_port`, the master connects to it).
+/// QUIC on loopback: the slave (echo) listens on `port` with a self-signed certificate in a
+/// directory named after the port; the master waits for that certificate and pins it.
+fn quic_end(port: u16, role: Role) -> End {
+    let dir = std::env::temp_dir().join(format!("telehaptic-link-latency-{port}"));
+    let addr = std::net::SocketAddr::from(([127, 0, 0, 1], port));
+    if role == Role::Slave {
+        let _ = std::fs::remove_dir_all(&dir);
+        let identity = ServerIdentity::SelfSigned { cert_dir: dir };
+        let listener = QuicListener::bind(addr, &identity, "localhost", QuicTimeouts::default())
+            .expect("quic listener");
+        return End::Quic(Box::new(listener.accept().expect("quic peer")));
+    }
+    let cert = dir.join("cert.pem");
+    let start = Instant::now();
+    loop {
+        if cert.exists()
+            && let Ok(link) = QuicLink::connect(addr, "localhost", &cert, QuicTimeouts::default())
+        {
+            let _ = std::fs::remove_dir_all(&dir);
+            return End::Quic(Box::new(link));
+        }
+        assert!(start.elapsed() < Duration::from_secs(20), "no QUIC echo");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// One end of `transport` on loopback: UDP bound to `port` and talking to `peer_port`, a QUIC
+/// endpoint, or a Zenoh station (the slave listens on `zenoh_port`, the master connects to it).
 fn open_end(transport: Transport, port: u16, peer_port: u16, zenoh_port: u16, role: Role) -> End {
     match transport {
+        Transport::Quic => quic_end(zenoh_port, role),
         Transport::Udp => {
             let s = UdpSocket::bind(("127.0.0.1", port)).expect("bind");
             s.connect(("127.0.0.1", peer_port)).expect("connect");
@@ -117,28 +211,18 @@ fn open_end(transport: Transport, port: u16, peer_port: u16, zenoh_port: u16, ro
 }
 
 /// The echo side: returns every frame as it comes.
-fn echo(transport: Transport, port: u16, peer_port: u16) {
+fn echo(transport: Transport, wait: Wait, port: u16, peer_port: u16) {
     let mut end = open_end(transport, port, peer_port, port, Role::Slave);
     let deadline = Instant::now() + Duration::from_secs(120);
     let mut idle_since = Instant::now();
-    // `LINK_LATENCY_BLOCKING_ECHO=1`: the Zenoh echo sleeps on its queue's condition variable
-    // instead of spinning, leaving the CPU to Zenoh's runtime threads.
-    let blocking = std::env::var_os("LINK_LATENCY_BLOCKING_ECHO").is_some();
     while Instant::now() < deadline {
-        let got = match &mut end {
-            End::Zenoh(z) if blocking => z
-                .recv_sample_timeout(Duration::from_millis(5))
-                .ok()
-                .flatten(),
-            _ => end.try_recv(),
-        };
-        match got {
+        match end.recv_within(wait, Duration::from_millis(5)) {
             Some(f) if f.len() == 1 => return, // stop marker
             Some(f) => {
                 end.send(&f);
                 idle_since = Instant::now();
             }
-            None => std::hint::spin_loop(),
+            None => {}
         }
         if idle_since.elapsed() > Duration::from_secs(30) {
             return;
@@ -146,11 +230,12 @@ fn echo(transport: Transport, port: u16, peer_port: u16) {
     }
 }
 
-fn spawn_echo(transport: Transport, port: u16, peer_port: u16) -> Child {
+fn spawn_echo(transport: Transport, wait: Wait, port: u16, peer_port: u16) -> Child {
     Command::new(std::env::current_exe().expect("own path"))
         .args([
             "--echo",
             transport.name(),
+            wait.name(),
             &port.to_string(),
             &peer_port.to_string(),
         ])
@@ -168,6 +253,7 @@ fn free_udp_port() -> u16 {
 
 struct Result_ {
     transport: Transport,
+    wait: Wait,
     rate_hz: u32,
     rtts_ns: Vec<u64>,
     lost: usize,
@@ -184,9 +270,9 @@ fn frame(seq: u32) -> Frame {
     .expect("encodes")
 }
 
-fn run(transport: Transport, rate_hz: u32, samples: usize) -> Result_ {
+fn run(transport: Transport, wait: Wait, rate_hz: u32, samples: usize) -> Result_ {
     let (port, my_port) = (free_udp_port(), free_udp_port());
-    let mut child = spawn_echo(transport, port, my_port);
+    let mut child = spawn_echo(transport, wait, port, my_port);
     let mut end = open_end(transport, my_port, port, port, Role::Master);
     // Wait until echoes come back.
     let start = Instant::now();
@@ -232,14 +318,15 @@ fn run(transport: Transport, rate_hz: u32, samples: usize) -> Result_ {
         }
         sent_at[seq] = Some(Instant::now());
         end.send(&frame(seq as u32));
-        // Spin for the echo for up to half a period (at most 500 µs): waking from a sleep costs
-        // 30–100 µs on this VM and would be measured as latency.
-        let spin_until = Instant::now() + (period / 2).min(Duration::from_micros(500));
-        while Instant::now() < spin_until && sent_at[seq].is_some() {
-            if let Some(f) = end.try_recv() {
+        // Wait for the echo for up to half a period (at most 500 µs).
+        let wait_until = Instant::now() + (period / 2).min(Duration::from_micros(500));
+        while sent_at[seq].is_some() {
+            let now = Instant::now();
+            if now >= wait_until {
+                break;
+            }
+            if let Some(f) = end.recv_within(wait, wait_until - now) {
                 handle(f, &mut rtts, &mut sent_at);
-            } else {
-                std::hint::spin_loop();
             }
         }
     }
@@ -258,6 +345,7 @@ fn run(transport: Transport, rate_hz: u32, samples: usize) -> Result_ {
     let lost = samples - rtts.len();
     Result_ {
         transport,
+        wait,
         rate_hz,
         rtts_ns: rtts,
         lost,
@@ -272,32 +360,70 @@ fn percentile(sorted: &[u64], p: f64) -> f64 {
     sorted[i] as f64 / 1e3
 }
 
+#[allow(unsafe_code)]
 fn main() {
+    // SAFETY: first statement of `main`, before any thread exists. The echo processes inherit
+    // the variable. Set `ZENOH_RUNTIME` yourself to measure another layout.
+    unsafe { protocol::zenoh_link::use_station_runtime() };
     let args: Vec<String> = std::env::args().collect();
     if let Some(i) = args.iter().position(|a| a == "--echo") {
         let transport = Transport::parse(&args[i + 1]).expect("transport");
         echo(
             transport,
-            args[i + 2].parse().expect("port"),
-            args[i + 3].parse().expect("peer port"),
+            Wait::parse(&args[i + 2]).expect("wait"),
+            args[i + 3].parse().expect("port"),
+            args[i + 4].parse().expect("peer port"),
         );
         return;
     }
     let json = args.iter().any(|a| a == "--json");
+    let value_of = |flag: &str| {
+        args.iter()
+            .position(|a| a == flag)
+            .and_then(|i| args.get(i + 1))
+    };
+    let transports: Vec<Transport> = match value_of("--only") {
+        Some(list) => list
+            .split(',')
+            .map(|t| Transport::parse(t).unwrap_or_else(|| panic!("unknown transport {t:?}")))
+            .collect(),
+        None => Transport::ALL.to_vec(),
+    };
+    let rates: Vec<u32> = match value_of("--rates") {
+        Some(list) => list
+            .split(',')
+            .map(|r| r.parse().expect("rate in Hz"))
+            .collect(),
+        None => vec![1_000, 10_000],
+    };
+    let waits: Vec<Wait> = match value_of("--wait").map(String::as_str) {
+        Some("both") => vec![Wait::Block, Wait::Spin],
+        Some(w) => {
+            vec![Wait::parse(w).unwrap_or_else(|| panic!("--wait spin|block|both, not {w:?}"))]
+        }
+        None => vec![Wait::Block],
+    };
     let mut results = Vec::new();
-    for rate in [1_000_u32, 10_000] {
-        let samples = if rate == 1_000 { 5_000 } else { 20_000 };
-        for transport in Transport::ALL {
-            eprintln!("{} at {rate} Hz ...", transport.name());
-            let mut r = run(transport, rate, samples);
-            r.rtts_ns.sort_unstable();
-            results.push(r);
+    for &wait in &waits {
+        for &rate in &rates {
+            let samples = if rate <= 1_000 { 5_000 } else { 20_000 };
+            for &transport in &transports {
+                eprintln!("{} ({}) at {rate} Hz ...", transport.name(), wait.name());
+                let mut r = run(transport, wait, rate, samples);
+                r.rtts_ns.sort_unstable();
+                results.push(r);
+            }
         }
     }
+    // The floor is raw UDP at the same rate, spinning when that was measured.
     let floor = |rate| {
-        results
-            .iter()
-            .find(|r| r.transport == Transport::Udp && r.rate_hz == rate)
+        let udp = |w| {
+            results.iter().find(|r: &&Result_| {
+                r.transport == Transport::Udp && r.rate_hz == rate && r.wait == w
+            })
+        };
+        udp(Wait::Spin)
+            .or_else(|| udp(Wait::Block))
             .map(|r| percentile(&r.rtts_ns, 0.5))
             .unwrap_or(f64::NAN)
     };
@@ -306,8 +432,9 @@ fn main() {
             .iter()
             .map(|r| {
                 format!(
-                    "{{\"transport\": \"{}\", \"rate_hz\": {}, \"samples\": {}, \"lost\": {}, \"p50_us\": {:.1}, \"p99_us\": {:.1}, \"p999_us\": {:.1}, \"max_us\": {:.1}}}",
+                    "{{\"transport\": \"{}\", \"wait\": \"{}\", \"rate_hz\": {}, \"samples\": {}, \"lost\": {}, \"p50_us\": {:.1}, \"p99_us\": {:.1}, \"p999_us\": {:.1}, \"max_us\": {:.1}}}",
                     r.transport.name(),
+                    r.wait.name(),
                     r.rate_hz,
                     r.rtts_ns.len(),
                     r.lost,
@@ -321,8 +448,9 @@ fn main() {
         println!("{{\"results\": [{}]}}", rows.join(", "));
     } else {
         println!(
-            "{:<10} {:>7} {:>8} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10}",
+            "{:<13} {:<5} {:>7} {:>8} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10}",
             "transport",
+            "wait",
             "rate_hz",
             "samples",
             "lost",
@@ -336,8 +464,9 @@ fn main() {
         for r in &results {
             let p50 = percentile(&r.rtts_ns, 0.5);
             println!(
-                "{:<10} {:>7} {:>8} {:>6} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>10.2}",
+                "{:<13} {:<5} {:>7} {:>8} {:>6} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>10.2}",
                 r.transport.name(),
+                r.wait.name(),
                 r.rate_hz,
                 r.rtts_ns.len(),
                 r.lost,

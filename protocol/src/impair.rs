@@ -703,27 +703,11 @@ impl<L: Link, C: Clock> Impaired<L, C> {
     /// # Errors
     /// The inner link's errors.
     pub fn poll_arrivals(&mut self) -> Result<(), LinkError> {
-        let now = self.clock.now_ns();
-        let start = *self.start_ns.get_or_insert(now);
-        let t_s = (now - start) as f64 * 1e-9;
         while let Some(frame) = self.inner.try_recv_sample()? {
-            self.stats.arrived += 1;
-            if self.in_outage(t_s) {
-                self.stats.lost_in_outage += 1;
-                continue;
-            }
-            if self.lost() {
-                self.stats.lost += 1;
-                continue;
-            }
-            self.schedule(frame, now, t_s);
-            if self.profile.duplicate_probability > 0.0
-                && self.uniform() < self.profile.duplicate_probability
-            {
-                self.stats.duplicated += 1;
-                self.schedule(frame, now, t_s);
-            }
+            self.accept_sample(frame);
         }
+        let now = self.clock.now_ns();
+        let t_s = self.elapsed_s(now);
         while let Some(frame) = self.inner.try_recv_control()? {
             let release = (now + self.delay_ns(t_s)).max(self.last_control_release_ns);
             self.last_control_release_ns = release;
@@ -735,6 +719,37 @@ impl<L: Link, C: Clock> Impaired<L, C> {
             self.next_order += 1;
         }
         Ok(())
+    }
+
+    /// Seconds since the first arrival (the time base of outages and delay profiles).
+    fn elapsed_s(&mut self, now: u64) -> f64 {
+        let start = *self.start_ns.get_or_insert(now);
+        (now - start) as f64 * 1e-9
+    }
+
+    /// Decides the fate of a sample frame that arrived *now*: lost, or held until its release
+    /// time. For a link thread that waits on the inner link's own receiver (e.g.
+    /// [`crate::FrameReceiver::recv_timeout`] until [`Self::next_release_ns`]) instead of
+    /// polling: handing the frame over the moment it wakes stamps its arrival precisely.
+    pub fn accept_sample(&mut self, frame: Frame) {
+        let now = self.clock.now_ns();
+        let t_s = self.elapsed_s(now);
+        self.stats.arrived += 1;
+        if self.in_outage(t_s) {
+            self.stats.lost_in_outage += 1;
+            return;
+        }
+        if self.lost() {
+            self.stats.lost += 1;
+            return;
+        }
+        self.schedule(frame, now, t_s);
+        if self.profile.duplicate_probability > 0.0
+            && self.uniform() < self.profile.duplicate_probability
+        {
+            self.stats.duplicated += 1;
+            self.schedule(frame, now, t_s);
+        }
     }
 
     fn pop_due(queue: &mut BinaryHeap<Reverse<Pending>>, now: u64) -> Option<Frame> {

@@ -14,7 +14,8 @@
 //!   timestamps every sample carries;
 //! - [`deadband`]: the perceptual deadband codec for haptic data reduction;
 //! - [`status`]: the JSON status any client can read;
-//! - `zenoh_link` (feature `zenoh`, on by default): the Zenoh link.
+//! - `zenoh_link` (feature `zenoh`, on by default): the Zenoh link;
+//! - `quic_link` (feature `quic`, on by default): QUIC datagrams point to point (quinn).
 //!
 //! Nothing here allocates per message on the sample path: frames are fixed-capacity buffers and
 //! N-DoF vectors are inline arrays.
@@ -26,14 +27,16 @@ pub mod keyexpr;
 pub mod link;
 pub mod memory;
 pub mod message;
+#[cfg(feature = "quic")]
+pub mod quic_link;
 pub mod status;
 pub mod timing;
 #[cfg(feature = "zenoh")]
 pub mod zenoh_link;
 
-pub use link::{Frame, Link, LinkError};
+pub use link::{Frame, FrameReceiver, Link, LinkError};
 pub use message::{
     Axes, ControlCommand, ControlMessage, DecodeError, EncodeError, Expect, Header, Heartbeat,
     Hello, MAX_DOF, MAX_FRAME_BYTES, Message, MessageKind, PROTOCOL_VERSION, RejectReason, Role,
-    SafetyFlags, Sample, Welcome, decode, encode,
+    SafetyFlags, Sample, Welcome, decode, decode_into, encode,
 };

@@ -4,7 +4,7 @@
 
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Condvar, Mutex};
+use std::sync::{Arc, Condvar, Mutex};
 use std::time::Duration;
 
 use thiserror::Error;
@@ -125,11 +125,13 @@ pub trait Link {
 }
 
 /// A bounded, thread-safe queue of frames between a transport's receive side and the link's
-/// `try_recv_*` (or between the two ends of an in-memory link).
+/// `try_recv_*` (or between the two ends of an in-memory link). Consumers wake on a condition
+/// variable (threads) or a [`tokio::sync::Notify`] (tasks).
 #[derive(Debug)]
 pub(crate) struct FrameQueue {
     frames: Mutex<VecDeque<Frame>>,
     arrived: Condvar,
+    arrived_async: tokio::sync::Notify,
     capacity: usize,
     dropped: AtomicU64,
 }
@@ -140,6 +142,7 @@ impl FrameQueue {
         Self {
             frames: Mutex::new(VecDeque::with_capacity(capacity)),
             arrived: Condvar::new(),
+            arrived_async: tokio::sync::Notify::new(),
             capacity,
             dropped: AtomicU64::new(0),
         }
@@ -154,8 +157,23 @@ impl FrameQueue {
         }
         q.push_back(frame);
         drop(q);
-        self.arrived.notify_one();
+        self.wake();
         Ok(())
+    }
+
+    fn wake(&self) {
+        self.arrived.notify_one();
+        self.arrived_async.notify_one();
+    }
+
+    /// A transport's receive callback: queues a copy of `bytes`, counting what cannot be a frame.
+    pub(crate) fn deliver(&self, bytes: &[u8]) {
+        match Frame::from_slice(bytes) {
+            Ok(frame) => {
+                let _ = self.push_dropping_oldest(frame);
+            }
+            Err(_) => self.count_drop(),
+        }
     }
 
     /// Reliable: when full, the sender is told.
@@ -165,6 +183,8 @@ impl FrameQueue {
             return Err(LinkError::ControlFull);
         }
         q.push_back(frame);
+        drop(q);
+        self.wake();
         Ok(())
     }
 
@@ -186,20 +206,69 @@ impl FrameQueue {
         Ok(q.pop_front())
     }
 
+    /// Waits for a frame without blocking a thread (`Notify` keeps one permit, so a frame
+    /// pushed between the check and the wait is not missed).
+    pub(crate) async fn pop_async(&self) -> Result<Frame, LinkError> {
+        loop {
+            if let Some(frame) = self.pop()? {
+                return Ok(frame);
+            }
+            self.arrived_async.notified().await;
+        }
+    }
+
     pub(crate) fn dropped(&self) -> u64 {
         self.dropped.load(Ordering::Relaxed)
     }
 
     /// Counts a frame lost before it could be queued.
-    pub(crate) fn count_drop(&self) {
+    fn count_drop(&self) {
         self.dropped.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// The receiving half of a link's sample or control queue, for an I/O thread that should sleep
+/// rather than spin ([`FrameReceiver::recv_timeout`]) or a tokio task ([`FrameReceiver::recv`]).
+/// It shares the queue with the link's `try_recv_*`: a frame goes to whichever asks first.
+#[derive(Debug, Clone)]
+pub struct FrameReceiver(pub(crate) Arc<FrameQueue>);
+
+impl FrameReceiver {
+    /// The next frame, if one has arrived.
+    ///
+    /// # Errors
+    /// [`LinkError::Closed`] if the queue is poisoned.
+    pub fn try_recv(&self) -> Result<Option<Frame>, LinkError> {
+        self.0.pop()
+    }
+
+    /// Waits up to `timeout` for the next frame.
+    ///
+    /// # Errors
+    /// [`LinkError::Closed`] if the queue is poisoned.
+    pub fn recv_timeout(&self, timeout: Duration) -> Result<Option<Frame>, LinkError> {
+        self.0.pop_timeout(timeout)
+    }
+
+    /// Waits for the next frame.
+    ///
+    /// # Errors
+    /// [`LinkError::Closed`] if the queue is poisoned.
+    pub async fn recv(&self) -> Result<Frame, LinkError> {
+        self.0.pop_async().await
+    }
+
+    /// Frames dropped on arrival because the consumer did not keep up (samples only: control
+    /// frames are refused, never dropped).
+    #[must_use]
+    pub fn dropped(&self) -> u64 {
+        self.0.dropped()
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::sync::Arc;
     use std::time::Instant;
 
     #[test]
@@ -225,5 +294,28 @@ mod tests {
         }
         assert_eq!(q.dropped(), 2);
         assert_eq!(q.pop().unwrap().unwrap().as_slice(), &[2]);
+    }
+
+    #[test]
+    fn async_receive_wakes_on_a_frame_pushed_from_another_thread() {
+        let q = Arc::new(FrameQueue::new(4));
+        let rx = FrameReceiver(q.clone());
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_time()
+            .build()
+            .unwrap();
+        let producer = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(10));
+            q.deliver(&[9, 9]);
+            q.deliver(&[0; MAX_FRAME_BYTES + 1]);
+        });
+        let got = rt
+            .block_on(async { tokio::time::timeout(Duration::from_secs(5), rx.recv()).await })
+            .expect("woken before the timeout")
+            .unwrap();
+        assert_eq!(got.as_slice(), &[9, 9]);
+        producer.join().unwrap();
+        assert_eq!(rx.dropped(), 1, "the oversize frame is counted, not queued");
+        assert!(rx.try_recv().unwrap().is_none());
     }
 }

@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use crate::link::{Frame, FrameQueue, Link, LinkError};
+use crate::link::{Frame, FrameQueue, FrameReceiver, Link, LinkError};
 
 /// One end of an in-memory link.
 #[derive(Debug, Clone)]
@@ -35,6 +35,12 @@ impl MemoryLink {
                 control_in: ca_to_b,
             },
         )
+    }
+
+    /// Received sample frames, for a thread that waits on them.
+    #[must_use]
+    pub fn samples(&self) -> FrameReceiver {
+        FrameReceiver(self.samples_in.clone())
     }
 
     /// Samples this endpoint sent that were dropped because the peer did not read them.

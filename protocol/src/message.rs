@@ -240,8 +240,8 @@ impl Sample {
     #[must_use]
     pub fn dof(&self) -> Option<usize> {
         let n = self.position.dof();
-        let optional_ok = [self.acceleration_ref, self.energy_j]
-            .iter()
+        let optional_ok = [&self.acceleration_ref, &self.energy_j]
+            .into_iter()
             .all(|a| a.is_none_or(|a| a.dof() == n));
         (self.velocity.dof() == n && self.force.dof() == n && optional_ok).then_some(n)
     }
@@ -569,12 +569,137 @@ fn body<'a, T: Deserialize<'a>>(kind: MessageKind, bytes: &'a [u8]) -> Result<T,
     }
 }
 
+/// A cursor over a sample body. Samples are the hot path (one per control period per
+/// direction), so their body is read here directly rather than through serde's visitors: the
+/// bytes are exactly what serde + postcard write for [`Sample`] (varints with postcard's
+/// overflow rules, 0/1 option tags, length-prefixed sequences, little-endian `f64`), and a
+/// differential test checks this reader against postcard's on mutated frames. The generic path
+/// took 180 ns per 1-DoF decode in the `codec` bench, most of it moving the ~330-byte value
+/// through visitor layers.
+struct SampleReader<'a> {
+    bytes: &'a [u8],
+}
+
+impl SampleReader<'_> {
+    #[inline]
+    fn byte(&mut self) -> Option<u8> {
+        let (&b, rest) = self.bytes.split_first()?;
+        self.bytes = rest;
+        Some(b)
+    }
+
+    /// Postcard's varint: at most `max_bytes`, the last one at most `last_max`.
+    #[inline]
+    fn varint(&mut self, max_bytes: u32, last_max: u8) -> Option<u64> {
+        let mut out = 0_u64;
+        for i in 0..max_bytes {
+            let b = self.byte()?;
+            out |= u64::from(b & 0x7f) << (7 * i);
+            if b & 0x80 == 0 {
+                return (i + 1 < max_bytes || b <= last_max).then_some(out);
+            }
+        }
+        None
+    }
+
+    #[inline]
+    fn u32(&mut self) -> Option<u32> {
+        self.varint(5, 0x0f).map(|v| v as u32)
+    }
+
+    #[inline]
+    fn u64(&mut self) -> Option<u64> {
+        self.varint(10, 0x01)
+    }
+
+    /// A length-prefixed sequence of `f64` into `out` in place.
+    #[inline]
+    fn axes_into(&mut self, out: &mut Axes) -> Option<()> {
+        let n = usize::try_from(self.u64()?).ok()?;
+        if n > MAX_DOF {
+            return None;
+        }
+        let (data, rest) = self.bytes.split_at_checked(8 * n)?;
+        self.bytes = rest;
+        out.len = n as u8;
+        let (used, unused) = out.values.split_at_mut(n);
+        for (v, chunk) in used.iter_mut().zip(data.chunks_exact(8)) {
+            *v = f64::from_le_bytes(chunk.try_into().ok()?);
+        }
+        unused.fill(0.0); // the invariant `Axes`'s derived `==` relies on
+        Some(())
+    }
+
+    #[inline]
+    fn option_axes_into(&mut self, out: &mut Option<Axes>) -> Option<()> {
+        match self.byte()? {
+            0 => *out = None,
+            1 => self.axes_into(out.get_or_insert(Axes::zeros(0)))?,
+            _ => return None,
+        }
+        Some(())
+    }
+
+    /// Every field of `out`, in declaration order (postcard's order).
+    #[inline]
+    fn sample_into(&mut self, out: &mut Sample) -> Option<()> {
+        out.seq = self.u32()?;
+        out.sender_time_ns = self.u64()?;
+        out.echo_seq = self.u32()?;
+        out.echo_hold_ns = self.u32()?;
+        self.axes_into(&mut out.position)?;
+        self.axes_into(&mut out.velocity)?;
+        self.axes_into(&mut out.force)?;
+        self.option_axes_into(&mut out.acceleration_ref)?;
+        self.option_axes_into(&mut out.energy_j)?;
+        out.flags = SafetyFlags(self.byte()?);
+        Some(())
+    }
+}
+
+/// A sample body into `out`, as [`body`] would read it.
+#[inline]
+fn sample_body_into(bytes: &[u8], out: &mut Sample) -> Result<(), DecodeError> {
+    let mut reader = SampleReader { bytes };
+    reader.sample_into(out).ok_or(DecodeError::Malformed {
+        kind: MessageKind::Sample,
+    })?;
+    if reader.bytes.is_empty() {
+        Ok(())
+    } else {
+        Err(DecodeError::TrailingBytes {
+            count: reader.bytes.len(),
+        })
+    }
+}
+
 /// Decodes one frame of untrusted bytes (see the module docs). No allocation, no panic.
 ///
 /// # Errors
 /// A [`DecodeError`] naming what is wrong.
 #[inline]
 pub fn decode(bytes: &[u8], expect: &Expect<'_>) -> Result<(Header, Message), DecodeError> {
+    let mut message = Message::Heartbeat(Heartbeat {
+        seq: 0,
+        sender_time_ns: 0,
+    });
+    let header = decode_into(bytes, expect, &mut message)?;
+    Ok((header, message))
+}
+
+/// [`decode`] into caller storage, for a receive loop that reuses one [`Message`]: a sample
+/// is written field by field into `out` (if `out` already holds a sample, nothing else is
+/// written), which spares moving the ~330-byte value through return slots. On error `out`
+/// holds unspecified but valid contents and must not be used.
+///
+/// # Errors
+/// As [`decode`].
+#[inline]
+pub fn decode_into(
+    bytes: &[u8],
+    expect: &Expect<'_>,
+    out: &mut Message,
+) -> Result<Header, DecodeError> {
     if bytes.len() > MAX_FRAME_BYTES {
         return Err(DecodeError::Oversize { len: bytes.len() });
     }
@@ -603,14 +728,21 @@ pub fn decode(bytes: &[u8], expect: &Expect<'_>) -> Result<(Header, Message), De
             expected,
         });
     }
-    let message = match kind {
-        MessageKind::Sample => Message::Sample(body(kind, rest)?),
-        MessageKind::Hello => Message::Hello(body(kind, rest)?),
-        MessageKind::Welcome => Message::Welcome(body(kind, rest)?),
-        MessageKind::Heartbeat => Message::Heartbeat(body(kind, rest)?),
-        MessageKind::Control => Message::Control(body(kind, rest)?),
-    };
-    if let Message::Sample(s) = &message {
+    match kind {
+        MessageKind::Sample => {
+            if !matches!(out, Message::Sample(_)) {
+                *out = Message::Sample(Sample::zeros(0));
+            }
+            if let Message::Sample(s) = out {
+                sample_body_into(rest, s)?;
+            }
+        }
+        MessageKind::Hello => *out = Message::Hello(body(kind, rest)?),
+        MessageKind::Welcome => *out = Message::Welcome(body(kind, rest)?),
+        MessageKind::Heartbeat => *out = Message::Heartbeat(body(kind, rest)?),
+        MessageKind::Control => *out = Message::Control(body(kind, rest)?),
+    }
+    if let Message::Sample(s) = &*out {
         let got = s.dof();
         match (got, expect.dof) {
             (None, Some(expected)) => return Err(DecodeError::DofMismatch { got, expected }),
@@ -626,8 +758,8 @@ pub fn decode(bytes: &[u8], expect: &Expect<'_>) -> Result<(Header, Message), De
             _ => {}
         }
     }
-    check_numbers(&message).map_err(|field| DecodeError::NonFinite { field })?;
-    Ok((Header { kind, pair_id }, message))
+    check_numbers(out).map_err(|field| DecodeError::NonFinite { field })?;
+    Ok(Header { kind, pair_id })
 }
 
 #[cfg(test)]
@@ -886,6 +1018,28 @@ mod tests {
         #[test]
         fn decode_never_panics_on_arbitrary_bytes(bytes in proptest::collection::vec(any::<u8>(), 0..600)) {
             let _ = decode(&bytes, &Expect::ANY);
+        }
+
+        #[test]
+        fn the_sample_reader_agrees_with_postcard(sample in sample_strategy(), at in 0usize..200, byte in any::<u8>(), cut in 0usize..8) {
+            let mut buf = [0u8; MAX_FRAME_BYTES];
+            let n = encode(3, &Message::Sample(sample), &mut buf).unwrap();
+            let body_bytes = &mut buf[HEADER_BYTES..n];
+            let len = body_bytes.len();
+            // Into fresh storage and into storage holding another sample (the reuse case).
+            let read = |bytes: &[u8], mut out: Sample| sample_body_into(bytes, &mut out).map(|()| out);
+            prop_assert_eq!(read(body_bytes, Sample::zeros(0)), body::<Sample>(MessageKind::Sample, body_bytes));
+            body_bytes[at % len] = byte;
+            let mutated = &body_bytes[..len - cut.min(len)];
+            let postcard = format!("{:?}", body::<Sample>(MessageKind::Sample, mutated));
+            // Debug, not ==: a mutated float may be NaN, which both must read the same.
+            prop_assert_eq!(format!("{:?}", read(mutated, Sample::zeros(0))), postcard.clone());
+            prop_assert_eq!(format!("{:?}", read(mutated, sample_3dof())), postcard);
+            if let (Ok(reused), Ok(fresh)) = (read(mutated, sample_3dof()), read(mutated, Sample::zeros(0)))
+                && reused.first_non_finite().is_none()
+            {
+                prop_assert_eq!(reused, fresh, "no stale values survive in reused storage");
+            }
         }
 
         #[test]

@@ -10,6 +10,17 @@
 //! Received frames are copied by Zenoh's callback into bounded queues that `try_recv_*` drain
 //! (oldest samples dropped first when the consumer lags, counted). Sending hands Zenoh a
 //! `ZBytes`, which owns a copy of the frame: one allocation per put, inside Zenoh's API.
+//!
+//! ## Where the latency goes, and the runtime layout
+//! Zenoh 1.10 runs six tokio worker threads per process by default (app 1, acc 1, tx 1, rx 2,
+//! net 1). On a two-core machine every sample then crosses several thread hand-offs and the
+//! waiting threads fight for the cores: `link-latency` measured a 1 kHz round trip over TCP at
+//! p50 148 µs / p99 829 µs with spinning ends, and 2–5 ms p99 at 10 kHz with drops. Handing
+//! every Zenoh runtime over to the one `app` runtime ([`STATION_RUNTIME`]) and letting the
+//! receiving thread sleep on the queue ([`ZenohLink::samples`]) instead of spinning brought the
+//! low-latency transport to p50 91–131 µs and p99 166–208 µs at 1 kHz, p50 102–157 µs and
+//! p99 179–370 µs at 10 kHz, without drops (run-to-run spread on this VM; README has the
+//! table). Stations call [`use_station_runtime`] first thing in `main`.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -19,9 +30,28 @@ use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 
 use crate::keyexpr::{PREFIX, StationKey, Stream, TrialName};
-use crate::link::{Frame, FrameQueue, Link, LinkError};
+use crate::link::{Frame, FrameQueue, FrameReceiver, Link, LinkError};
 use crate::message::Role;
 use crate::status::StationStatus;
+
+/// The `ZENOH_RUNTIME` layout for stations: every Zenoh runtime handed over to `app`, so one
+/// worker thread does Zenoh's I/O (see the module docs for the measurements).
+pub const STATION_RUNTIME: &str =
+    "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app))";
+
+/// Sets `ZENOH_RUNTIME` to [`STATION_RUNTIME`] unless the user has set it (an explicit setting
+/// always wins). Zenoh reads the variable once, when its first runtime starts.
+///
+/// # Safety
+/// It writes the process environment: call it before any other thread exists (first thing in
+/// `main`), as [`std::env::set_var`] requires.
+#[allow(unsafe_code)]
+pub unsafe fn use_station_runtime() {
+    if std::env::var_os("ZENOH_RUNTIME").is_none() {
+        // SAFETY: the caller guarantees no other thread reads or writes the environment.
+        unsafe { std::env::set_var("ZENOH_RUNTIME", STATION_RUNTIME) };
+    }
+}
 
 /// How a station joins Zenoh.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -131,16 +161,6 @@ pub enum ZenohError {
     Session(String),
 }
 
-/// Zenoh's callback side of a receive queue.
-fn deliver(queue: &FrameQueue, bytes: &[u8]) {
-    match Frame::from_slice(bytes) {
-        Ok(frame) => {
-            let _ = queue.push_dropping_oldest(frame);
-        }
-        Err(_) => queue.count_drop(),
-    }
-}
-
 /// A station's Zenoh link to its peer.
 pub struct ZenohLink {
     session: zenoh::Session,
@@ -193,12 +213,12 @@ impl ZenohLink {
         let (s, c) = (samples.clone(), controls.clone());
         let sample_sub = session
             .declare_subscriber(key(role.peer(), Stream::State))
-            .callback(move |sample| deliver(&s, &sample.payload().to_bytes()))
+            .callback(move |sample| s.deliver(&sample.payload().to_bytes()))
             .wait()
             .map_err(err)?;
         let control_sub = session
             .declare_subscriber(key(role.peer(), Stream::Control))
-            .callback(move |sample| deliver(&c, &sample.payload().to_bytes()))
+            .callback(move |sample| c.deliver(&sample.payload().to_bytes()))
             .wait()
             .map_err(err)?;
         let token = session
@@ -232,22 +252,17 @@ impl ZenohLink {
             .map_err(transport)
     }
 
-    /// Waits up to `timeout` for the next sample frame: for an I/O thread that should leave the
+    /// Received sample frames, for an I/O thread or task that should wait on them and leave the
     /// CPU to Zenoh's runtime instead of spinning on [`Link::try_recv_sample`].
-    ///
-    /// # Errors
-    /// [`LinkError::Closed`] if the queue is poisoned.
-    pub fn recv_sample_timeout(
-        &mut self,
-        timeout: std::time::Duration,
-    ) -> Result<Option<Frame>, LinkError> {
-        self.samples.pop_timeout(timeout)
+    #[must_use]
+    pub fn samples(&self) -> FrameReceiver {
+        FrameReceiver(self.samples.clone())
     }
 
-    /// Received samples dropped because the consumer did not keep up.
+    /// Received control frames, likewise.
     #[must_use]
-    pub fn dropped_samples(&self) -> u64 {
-        self.samples.dropped()
+    pub fn controls(&self) -> FrameReceiver {
+        FrameReceiver(self.controls.clone())
     }
 }
 
