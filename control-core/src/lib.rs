@@ -13,6 +13,7 @@
 //!   (Eq. 4.1–4.10, §4.2.4);
 //! - [`forceps`]: the slider-crank forceps' kinematics and grasp-force mapping (Eq. 4.11–4.18);
 //! - [`bilateral`]: 4-channel bilateral control in modal space, scaled and oblique (ch. 3);
+//! - [`compensation`]: delay compensation (CDOB with echo re-basing);
 //! - [`analysis`]: polynomials, Routh–Hurwitz, frequency responses, peaks and cut-offs of the
 //!   DOB, position and force loops (Eq. 2.34–2.57, 2.64–2.65);
 //! - [`rig`]: a delay-free bilateral rig (master, EHTS slave, environment) in virtual time;
@@ -24,6 +25,7 @@
 pub mod actuator;
 pub mod analysis;
 pub mod bilateral;
+pub mod compensation;
 pub mod control;
 pub mod ehts;
 pub mod environment;

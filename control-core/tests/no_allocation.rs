@@ -12,6 +12,7 @@ use control_core::actuator::{
 use control_core::bilateral::{
     BilateralGains, BilateralSide, ModalBilateral, ModalRealization, Role, Scaling, SideState,
 };
+use control_core::compensation::{Cdob, EchoedState};
 use control_core::control::{
     ForceGain, MotionCommand, PdGains, RobustForceControl, RobustPositionControl,
 };
@@ -144,6 +145,7 @@ fn control_steps_bilateral_laws_and_plant_simulation_do_not_allocate() {
     });
     let forceps = SliderCrank::TABLE_4_1;
     let three = SideState::<3>::default();
+    let mut cdob = Cdob::<3>::new(1000.0, period, 8192, nalgebra::SVector::zeros()).unwrap();
     // The counter sees allocations (so a zero below means something).
     let probe_before = ALLOCATIONS.load(Ordering::Relaxed);
     let probe = std::hint::black_box(vec![0_u8; 64]);
@@ -170,6 +172,13 @@ fn control_steps_bilateral_laws_and_plant_simulation_do_not_allocate() {
             + plain.acceleration_reference(Role::Slave, &three, &three)[2];
         sink += forceps.grasp_force_n(0.5, 1.0).unwrap_or(0.0)
             + forceps.tip_angle_rad(3e-4).unwrap_or(0.0);
+        let seq = cdob.push_reference(&three.velocity_m_s);
+        let est = cdob.estimate(&EchoedState {
+            position_m: three.position_m,
+            velocity_m_s: three.velocity_m_s,
+            echo_seq: seq.wrapping_sub(1000),
+        });
+        sink += est.position_m[0];
     }
     let after = ALLOCATIONS.load(Ordering::Relaxed);
     assert!(sink.is_finite());
