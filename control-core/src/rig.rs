@@ -19,7 +19,7 @@ use crate::actuator::{
 use crate::bilateral::{
     BilateralGains, BilateralSide, ModalBilateral, ModalRealization, Role, Scaling,
 };
-use crate::ehts::EhtsTransmission;
+use crate::ehts::{EhtsLoad, EhtsTransmission};
 use crate::environment::{Environment, FreeSpace, KelvinVoigt, OperatorMotion, VirtualOperator};
 use crate::error::{DesignError, positive};
 use crate::observer::{FullOrderDob, FullOrderGains, NominalPlant, ReactionForceObserver};
@@ -195,70 +195,125 @@ pub struct RigMetrics {
 /// A contact is counted when the tip force exceeds this (N).
 const CONTACT_THRESHOLD_N: f64 = 1.0e-3;
 
+/// One side of the rig's bilateral pipeline: full-order DOB and RFOB (Table 4.3).
+pub type RigSide = BilateralSide<FullOrderDob, ReactionForceObserver<3>>;
+
+/// The rig's devices, observers and law, built from a [`RigConfig`]: what [`run_rig`] steps in
+/// one process, and what a station runtime's simulated devices are made of, so both run the
+/// same models.
+#[derive(Debug, Clone)]
+pub struct RigParts {
+    /// The master linear motor (with the operator's mass moving with it).
+    pub master_plant: SimulatedActuator,
+    /// The virtual operator's hand on the master.
+    pub operator: VirtualOperator,
+    /// The slave VCM pushing the instrument's input syringe.
+    pub slave_plant: SimulatedActuator,
+    /// The instrument with the environment at its tip, seen from the slave VCM.
+    pub slave_load: EhtsLoad<TipEnvironment>,
+    /// Tip displacement per slave displacement, `γ`.
+    pub gamma: f64,
+    /// The master's observers and current reference.
+    pub master: RigSide,
+    /// The slave's observers and current reference, with loss compensation if configured.
+    pub slave: RigSide,
+    /// The bilateral law.
+    pub law: ModalBilateral<1>,
+}
+
+impl RigParts {
+    /// Builds every part for `config`.
+    ///
+    /// # Errors
+    /// Invalid configuration values.
+    pub fn build(config: &RigConfig) -> Result<Self, DesignError> {
+        positive("frequency_hz", config.frequency_hz)?;
+        positive("travel_m", config.travel_m)?;
+        let period = SamplePeriod::THESIS;
+        let transmission = config.instrument.transmission();
+        let gamma = transmission.geometry.gamma();
+        let sensor = |seed| SensorParams {
+            resolution: config.encoder_resolution_m,
+            noise: SensorNoise::Uniform {
+                amplitude: config.encoder_noise_m,
+            },
+            seed,
+        };
+        let operator = VirtualOperator::table_4_3(OperatorMotion::Sine {
+            amplitude_m: config.travel_m,
+            frequency_hz: config.frequency_hz,
+            offset_m: 0.0,
+        });
+        let master_params = ActuatorParams {
+            variation: ParameterVariation {
+                inertia_delta: operator.mass_kg, // the operator moves with the master
+                force_constant_delta: 0.0,
+            },
+            ..ActuatorParams::linear(MASTER.inertia_kg, MASTER.force_constant_n_per_a)
+        };
+        let master_plant =
+            SimulatedActuator::new(master_params, sensor(config.seed), period, 10, 0.0)?;
+        let slave_plant = crate::scenario::slave_vcm_driving(
+            &transmission,
+            sensor(config.seed.wrapping_add(1)),
+            0.0,
+        )?;
+        // The surface: a third of the way along the tip's travel.
+        let surface_tip_m = gamma * config.travel_m / 3.0;
+        let tip = match config.environment {
+            RigEnvironment::Free => None,
+            RigEnvironment::Soft => Some(KelvinVoigt::soft_gel(surface_tip_m)),
+            RigEnvironment::Hard => Some(KelvinVoigt::hard_block(surface_tip_m)),
+        };
+        let slave_load = transmission.load_with_tip(TipEnvironment(tip));
+        let gains = observer_gains()?;
+        let compensation = if config.loss_compensation {
+            transmission.losses
+        } else {
+            FrictionModel::NONE
+        };
+        let master = BilateralSide::new(
+            FullOrderDob::new(MASTER, gains, period)?,
+            ReactionForceObserver::full_order(MASTER, gains, FrictionModel::NONE, period)?,
+            MASTER,
+        )?;
+        let slave = BilateralSide::new(
+            FullOrderDob::new(SLAVE, gains, period)?,
+            ReactionForceObserver::full_order(SLAVE, gains, compensation, period)?,
+            SLAVE,
+        )?
+        .with_loss_feedforward(compensation);
+        let law = ModalBilateral::new(config.gains, config.scaling, config.realization)?;
+        Ok(Self {
+            master_plant,
+            operator,
+            slave_plant,
+            slave_load,
+            gamma,
+            master,
+            slave,
+            law,
+        })
+    }
+}
+
 /// Runs the rig; returns metrics and a 1 kHz time series.
 ///
 /// # Errors
 /// Invalid configuration values.
 pub fn run_rig(config: &RigConfig) -> Result<(RigMetrics, Vec<RigSample>), DesignError> {
     positive("seconds", config.seconds)?;
-    positive("frequency_hz", config.frequency_hz)?;
-    positive("travel_m", config.travel_m)?;
     let period = SamplePeriod::THESIS;
-    let transmission = config.instrument.transmission();
-    let gamma = transmission.geometry.gamma();
-    let sensor = |seed| SensorParams {
-        resolution: config.encoder_resolution_m,
-        noise: SensorNoise::Uniform {
-            amplitude: config.encoder_noise_m,
-        },
-        seed,
-    };
-    let mut operator = VirtualOperator::table_4_3(OperatorMotion::Sine {
-        amplitude_m: config.travel_m,
-        frequency_hz: config.frequency_hz,
-        offset_m: 0.0,
-    });
-    let master_params = ActuatorParams {
-        variation: ParameterVariation {
-            inertia_delta: operator.mass_kg, // the operator moves with the master
-            force_constant_delta: 0.0,
-        },
-        ..ActuatorParams::linear(MASTER.inertia_kg, MASTER.force_constant_n_per_a)
-    };
-    let mut master_plant =
-        SimulatedActuator::new(master_params, sensor(config.seed), period, 10, 0.0)?;
-    let mut slave_plant = crate::scenario::slave_vcm_driving(
-        &transmission,
-        sensor(config.seed.wrapping_add(1)),
-        0.0,
-    )?;
-    // The surface: a third of the way along the tip's travel.
-    let surface_tip_m = gamma * config.travel_m / 3.0;
-    let tip = match config.environment {
-        RigEnvironment::Free => None,
-        RigEnvironment::Soft => Some(KelvinVoigt::soft_gel(surface_tip_m)),
-        RigEnvironment::Hard => Some(KelvinVoigt::hard_block(surface_tip_m)),
-    };
-    let mut slave_load = transmission.load_with_tip(TipEnvironment(tip));
-
-    let gains = observer_gains()?;
-    let compensation = if config.loss_compensation {
-        transmission.losses
-    } else {
-        FrictionModel::NONE
-    };
-    let mut master = BilateralSide::new(
-        FullOrderDob::new(MASTER, gains, period)?,
-        ReactionForceObserver::full_order(MASTER, gains, FrictionModel::NONE, period)?,
-        MASTER,
-    )?;
-    let mut slave = BilateralSide::new(
-        FullOrderDob::new(SLAVE, gains, period)?,
-        ReactionForceObserver::full_order(SLAVE, gains, compensation, period)?,
-        SLAVE,
-    )?
-    .with_loss_feedforward(compensation);
-    let law = ModalBilateral::new(config.gains, config.scaling, config.realization)?;
+    let RigParts {
+        mut master_plant,
+        mut operator,
+        mut slave_plant,
+        mut slave_load,
+        gamma,
+        mut master,
+        mut slave,
+        law,
+    } = RigParts::build(config)?;
     let Scaling { alpha, beta } = config.scaling;
 
     let dt = period.as_secs();
@@ -317,7 +372,7 @@ pub fn run_rig(config: &RigConfig) -> Result<(RigMetrics, Vec<RigSample>), Desig
 
 /// The optional environment at the tip.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct TipEnvironment(Option<KelvinVoigt>);
+pub struct TipEnvironment(Option<KelvinVoigt>);
 
 impl Environment for TipEnvironment {
     fn reaction_force(&mut self, position: f64, velocity: f64) -> f64 {

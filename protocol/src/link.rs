@@ -167,6 +167,7 @@ impl FrameQueue {
     }
 
     /// A transport's receive callback: queues a copy of `bytes`, counting what cannot be a frame.
+    #[cfg_attr(not(any(feature = "zenoh", feature = "quic")), allow(dead_code))]
     pub(crate) fn deliver(&self, bytes: &[u8]) {
         match Frame::from_slice(bytes) {
             Ok(frame) => {
@@ -222,6 +223,7 @@ impl FrameQueue {
     }
 
     /// Counts a frame lost before it could be queued.
+    #[cfg_attr(not(any(feature = "zenoh", feature = "quic")), allow(dead_code))]
     fn count_drop(&self) {
         self.dropped.fetch_add(1, Ordering::Relaxed);
     }

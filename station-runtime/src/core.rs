@@ -1,0 +1,417 @@
+//! One station's control period, pure: what the live real-time thread and `telehaptic-sim`
+//! both run (`../shared/DESIGN.md` §3). No I/O, no allocation, no locks: the caller hands in
+//! the newest remote sample that arrived and gets back the sample to send.
+//!
+//! ## What each station computes and sends
+//! With compensation **`none`** (the symmetric 4-channel law, thesis ch. 3, over a network):
+//! each station senses its device (DOB velocity, RFOB force), evaluates the modal law with its
+//! own state and the newest *delayed* remote state, and sends its position, velocity and force
+//! estimate. Nothing compensates the delay.
+//!
+//! With **`cdob`** (research note §1.4, Option A for the position mode): the **master** runs
+//! the [`Cdob`](control_core::compensation::Cdob) on the slave's position-mode references it
+//! sends, evaluates the law with the *compensated* slave position and velocity (the force
+//! stays delayed), and sends its state plus the slave's position-mode acceleration reference
+//! `R₁₀ Q̈_diff` (`acceleration_ref`) with its sequence number. The **slave** adds its own
+//! force-mode term `R₁₁ Q̈_com` from its fresh force estimate and the master's delayed one,
+//! applies the sum through its DOB (which makes it the nominal plant the CDOB assumes), and
+//! echoes the sequence number of the reference its measurement reflects (`echo_seq`). The
+//! master's nominal model integrates the slave's *whole* reference as the master computes it
+//! (its force mode uses the delayed slave force); re-basing on the echo absorbs the difference
+//! the slave's fresher force estimate makes. (The full Option A,
+//! with the force mode also computed at the master, puts the slave's contact force behind a
+//! whole round trip: with the rig's gains it drove the slave into the soft object's force
+//! limit within 0.85 s at 50 ms each way, `telehaptic-sim`.)
+//!
+//! Both send `echo_seq` and `echo_hold_ns` (how long the echoed sample was held), from which
+//! the peer gets RTT without clock sync ([`protocol::timing`]).
+//!
+//! ## Safety, in the loop
+//! The [`Supervisor`] sees every period's measurement, force estimate and prospective command
+//! before anything is written. Outside `Aligning`/`Engaged` the bilateral command is replaced:
+//! the slave holds the pose it had when it left (PD through its DOB), the master goes limp
+//! with light damping. The current written is always finite and clamped to the device's rating.
+//! While aligning, the position offset found on entry is pulled out linearly and the force
+//! channel ramps from zero, so a rejoin never jumps.
+
+use control_core::bilateral::{ModalBilateral, Role, SideState};
+use control_core::compensation::{Cdob, EchoedState};
+use control_core::rig::RigSide;
+use nalgebra::SVector;
+use protocol::{Axes, SafetyFlags, Sample};
+use serde::{Deserialize, Serialize};
+
+use crate::device::Device;
+use crate::supervisor::{SafetyState, Supervisor, SupervisorInputs};
+
+/// Which delay compensation a trial uses.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "method", deny_unknown_fields)]
+pub enum Compensation {
+    /// The uncompensated law: the baseline.
+    None,
+    /// Communication disturbance observer at the master, with echo re-basing.
+    Cdob {
+        /// Correction filter cut-off `g_c` (rad/s); well above the position loop's crossover
+        /// (√K_p = 100 rad/s with Table 4.3's gains), below the slave DOB's bandwidth.
+        #[serde(default = "default_cdob_cutoff")]
+        cutoff_rad_s: f64,
+    },
+}
+
+fn default_cdob_cutoff() -> f64 {
+    1_000.0
+}
+
+impl Compensation {
+    /// Parses `none` or `cdob` (with the default cut-off).
+    ///
+    /// # Errors
+    /// Any other name.
+    pub fn from_name(name: &str) -> Result<Self, String> {
+        match name {
+            "none" => Ok(Self::None),
+            "cdob" => Ok(Self::Cdob {
+                cutoff_rad_s: default_cdob_cutoff(),
+            }),
+            other => Err(format!("unknown compensation {other:?} (none | cdob)")),
+        }
+    }
+
+    /// The method's name.
+    #[must_use]
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Cdob { .. } => "cdob",
+        }
+    }
+}
+
+/// Gains of the hold behaviours outside `Engaged`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HoldGains {
+    /// Slave pose hold, position gain (1/s²).
+    pub kp_per_s2: f64,
+    /// Slave pose hold, velocity gain (1/s).
+    pub kv_per_s: f64,
+    /// Master damping when limp (1/s).
+    pub master_damping_per_s: f64,
+}
+
+impl HoldGains {
+    /// Table 4.3's K_p and K_v for the hold; light damping on the master.
+    pub const TABLE_4_3: HoldGains = HoldGains {
+        kp_per_s2: 10_000.0,
+        kv_per_s: 200.0,
+        master_damping_per_s: 20.0,
+    };
+}
+
+/// What a CDOB master computes for the slave each period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct SlaveReference {
+    /// The slave's whole reference as the master sees it (`R₁₀ Q̈_diff + R₁₁ Q̈_com`, with the
+    /// delayed slave force): what the nominal model integrates.
+    model_m_s2: f64,
+    /// The position-mode part it sends (`R₁₀ Q̈_diff`).
+    sent_m_s2: f64,
+}
+
+/// The newest remote sample and when it arrived.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Remote {
+    sample: Sample,
+    arrival_s: f64,
+}
+
+/// What one period produced.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PeriodOutput {
+    /// The sample to send to the peer.
+    pub sample: Sample,
+    /// The current written to the device (A).
+    pub current_a: f64,
+    /// The supervisor's state this period.
+    pub state: SafetyState,
+    /// This station's state as sensed.
+    pub local: SideState<1>,
+    /// The remote state the law used (compensated when the CDOB runs).
+    pub remote_used: SideState<1>,
+}
+
+/// One station: its device, observers, law, compensator and supervisor.
+#[derive(Debug)]
+pub struct StationCore<D> {
+    role: Role,
+    device: D,
+    side: RigSide,
+    law: ModalBilateral<1>,
+    supervisor: Supervisor,
+    hold: HoldGains,
+    cdob: Option<Cdob<1>>,
+    seq: u32,
+    remote: Option<Remote>,
+    hold_position_m: f64,
+    align_offset_m: f64,
+    last_state: SafetyState,
+    /// At a slave in a `cdob` trial: the sequence number of the reference applied in the
+    /// previous period, i.e. the last one reflected in this period's measurement.
+    applied_seq: Option<u32>,
+}
+
+fn axes1(v: f64) -> Axes {
+    let mut a = Axes::zeros(1);
+    a.as_mut_slice()[0] = v;
+    a
+}
+
+fn first(a: &Axes) -> f64 {
+    a.as_slice().first().copied().unwrap_or(0.0)
+}
+
+/// Whether the bilateral command (not a hold) is what the device gets in `state`.
+fn state_applies_remote(state: SafetyState) -> bool {
+    matches!(state, SafetyState::Aligning | SafetyState::Engaged)
+}
+
+/// Whether `seq` is newer than `than` in wrapping sequence arithmetic.
+fn newer(seq: u32, than: u32) -> bool {
+    seq != than && seq.wrapping_sub(than) < u32::MAX / 2
+}
+
+impl<D: Device> StationCore<D> {
+    /// A station of `role` on `device`. `cdob` is the master's compensator (built by the
+    /// caller for its period); the slave's is always `None`: in `cdob` trials it applies the
+    /// references it receives.
+    #[must_use]
+    pub fn new(
+        role: Role,
+        device: D,
+        side: RigSide,
+        law: ModalBilateral<1>,
+        supervisor: Supervisor,
+        hold: HoldGains,
+        cdob: Option<Cdob<1>>,
+    ) -> Self {
+        Self {
+            role,
+            device,
+            side,
+            law,
+            supervisor,
+            hold,
+            cdob,
+            seq: 0,
+            remote: None,
+            hold_position_m: 0.0,
+            align_offset_m: 0.0,
+            last_state: SafetyState::Idle,
+            applied_seq: None,
+        }
+    }
+
+    /// The device.
+    pub fn device(&mut self) -> &mut D {
+        &mut self.device
+    }
+
+    /// The supervisor (to start, acknowledge, read state and reason).
+    pub fn supervisor(&mut self) -> &mut Supervisor {
+        &mut self.supervisor
+    }
+
+    /// The remote state as received, in task terms.
+    fn received(&self) -> Option<SideState<1>> {
+        self.remote.map(|r| SideState {
+            position_m: SVector::<f64, 1>::new(first(&r.sample.position)),
+            velocity_m_s: SVector::<f64, 1>::new(first(&r.sample.velocity)),
+            force_n: SVector::<f64, 1>::new(first(&r.sample.force)),
+        })
+    }
+
+    /// `q_m − α q_s` from this station's view.
+    fn differential_m(&self, local: &SideState<1>, remote: &SideState<1>) -> f64 {
+        let alpha = self.law.scaling().alpha;
+        match self.role {
+            Role::Master => local.position_m[0] - alpha * remote.position_m[0],
+            Role::Slave => remote.position_m[0] - alpha * local.position_m[0],
+        }
+    }
+
+    /// One control period at `now_s`, with the newest remote sample that arrived since the
+    /// last period (if any) and the e-stop flag.
+    pub fn step(&mut self, now_s: f64, arrived: Option<&Sample>, e_stop: bool) -> PeriodOutput {
+        // 1. Sense.
+        let q = self.device.read_position_m();
+        let local = self.side.sense(q);
+        // 2. Newest remote sample (stale and duplicate sequence numbers are ignored).
+        if let Some(s) = arrived
+            && self.remote.is_none_or(|r| newer(s.seq, r.sample.seq))
+        {
+            self.remote = Some(Remote {
+                sample: *s,
+                arrival_s: now_s,
+            });
+        }
+        // 3. The remote state the law uses.
+        let received = self.received().unwrap_or(local);
+        let mut remote_used = received;
+        if let (Some(cdob), Some(r)) = (self.cdob.as_mut(), self.remote) {
+            let est = cdob.estimate(&EchoedState {
+                position_m: received.position_m,
+                velocity_m_s: received.velocity_m_s,
+                echo_seq: r.sample.echo_seq,
+            });
+            remote_used.position_m = est.position_m;
+            remote_used.velocity_m_s = est.velocity_m_s;
+        }
+        // 4. Alignment: entering `Aligning` captures the offset to pull out.
+        let state_before = self.supervisor.state();
+        if state_before == SafetyState::Aligning && self.last_state != SafetyState::Aligning {
+            self.align_offset_m = self.differential_m(&local, &remote_used);
+        }
+        let ramp = self.supervisor.ramp(now_s);
+        let (a_local, a_slave) = self.bilateral(&local, &remote_used, ramp);
+        // 5. The prospective command, checked by the supervisor.
+        let limited_force_n = match self.role {
+            Role::Slave => local.force_n[0],
+            Role::Master => 0.0,
+        };
+        let mut current = self.side.actuate(a_local);
+        let state = self.supervisor.update(&SupervisorInputs {
+            now_s,
+            last_arrival_s: self.remote.map(|r| r.arrival_s),
+            position_m: q,
+            velocity_m_s: local.velocity_m_s[0],
+            limited_force_n,
+            current_ref_a: current,
+            e_stop,
+        });
+        if !state_applies_remote(state) {
+            if state != self.last_state {
+                self.hold_position_m = q;
+            }
+            let a_hold = match self.role {
+                Role::Slave => {
+                    -self.hold.kp_per_s2 * (q - self.hold_position_m)
+                        - self.hold.kv_per_s * local.velocity_m_s[0]
+                }
+                Role::Master => -self.hold.master_damping_per_s * local.velocity_m_s[0],
+            };
+            current = self.side.actuate(a_hold);
+        }
+        self.last_state = state;
+        // 6. Never a non-finite or out-of-rating current.
+        let max = self.device.max_current_a();
+        let current = if current.is_finite() {
+            current.clamp(-max, max)
+        } else {
+            0.0
+        };
+        self.device.write_current_a(current);
+        // 7. The sample for the peer.
+        let acceleration_ref = match (&mut self.cdob, a_slave) {
+            (Some(cdob), Some(a)) => {
+                self.seq = cdob.push_reference(&SVector::<f64, 1>::new(a.model_m_s2));
+                Some(axes1(a.sent_m_s2))
+            }
+            _ => None,
+        };
+        let sample = self.outgoing(now_s, &local, acceleration_ref, state);
+        if self.cdob.is_none() {
+            self.seq = self.seq.wrapping_add(1);
+        }
+        // The reference this period applied is what the next measurement reflects.
+        if self.role == Role::Slave
+            && state_applies_remote(state)
+            && let Some(r) = self.remote.filter(|r| r.sample.acceleration_ref.is_some())
+        {
+            self.applied_seq = Some(r.sample.seq);
+        }
+        PeriodOutput {
+            sample,
+            current_a: current,
+            state,
+            local,
+            remote_used,
+        }
+    }
+
+    /// This station's acceleration reference and, at a CDOB master, the slave's references. Per axis, with `R` the law's modal-to-joint map,
+    /// `q̈_ref = R_row,0 Q̈_diff + R_row,1 Q̈_com` (Eq. 3.10 or its oblique form).
+    fn bilateral(
+        &self,
+        local: &SideState<1>,
+        remote: &SideState<1>,
+        ramp: f64,
+    ) -> (f64, Option<SlaveReference>) {
+        let alpha = self.law.scaling().alpha;
+        let offset = self.align_offset_m * (1.0 - ramp);
+        let (mut local, mut remote) = (*local, *remote);
+        local.force_n *= ramp;
+        remote.force_n *= ramp;
+        // Shift the remote position so that q_m − α q_s loses `offset`.
+        match self.role {
+            Role::Master => remote.position_m[0] += offset / alpha,
+            Role::Slave => remote.position_m[0] -= offset,
+        }
+        let (master, slave, row) = match self.role {
+            Role::Master => (&local, &remote, 0),
+            Role::Slave => (&remote, &local, 1),
+        };
+        let (diff, com) = self.law.modal_references(master, slave);
+        let r = self.law.modal_to_joint();
+        // A cdob slave: the position mode as the master computed it against the compensated
+        // slave state, the force mode here, with this side's own fresh force estimate (sending
+        // the force mode round the loop would put the slave's contact force behind a whole
+        // round trip).
+        if self.role == Role::Slave
+            && let Some(a_pos) = self.remote.and_then(|r| r.sample.acceleration_ref)
+        {
+            return (first(&a_pos) + r[(1, 1)] * com[0], None);
+        }
+        let a = r[(row, 0)] * diff[0] + r[(row, 1)] * com[0];
+        let slave_refs =
+            (self.role == Role::Master && self.cdob.is_some()).then(|| SlaveReference {
+                model_m_s2: r[(1, 0)] * diff[0] + r[(1, 1)] * com[0],
+                sent_m_s2: r[(1, 0)] * diff[0],
+            });
+        (a, slave_refs)
+    }
+
+    fn outgoing(
+        &self,
+        now_s: f64,
+        local: &SideState<1>,
+        acceleration_ref: Option<Axes>,
+        state: SafetyState,
+    ) -> Sample {
+        let (echo_seq, echo_hold_ns) = self.remote.map_or((0, 0), |r| {
+            (
+                // A cdob slave echoes the reference its measurement reflects.
+                self.applied_seq.unwrap_or(r.sample.seq),
+                ((now_s - r.arrival_s).max(0.0) * 1e9).min(f64::from(u32::MAX)) as u32,
+            )
+        });
+        let mut flags = 0;
+        match state {
+            SafetyState::Engaged | SafetyState::Aligning => flags |= SafetyFlags::ENGAGED,
+            SafetyState::SafeHold => flags |= SafetyFlags::SAFE_HOLD,
+            SafetyState::Faulted => flags |= SafetyFlags::FAULT,
+            SafetyState::Idle => {}
+        }
+        Sample {
+            seq: self.seq,
+            sender_time_ns: (now_s * 1e9) as u64,
+            echo_seq,
+            echo_hold_ns,
+            position: axes1(local.position_m[0]),
+            velocity: axes1(local.velocity_m_s[0]),
+            force: axes1(local.force_n[0]),
+            acceleration_ref,
+            energy_j: None,
+            flags: SafetyFlags(flags),
+        }
+    }
+}

@@ -1,0 +1,132 @@
+//! The device a station controls, behind a trait so a hardware driver can replace the
+//! simulated one. The simulated devices are the bilateral rig's models from
+//! `control_core::rig` (Table 4.3's master linear motor with a virtual operator; the slave VCM
+//! driving an EHTS instrument into an environment), so live stations, `telehaptic-sim` and the
+//! delay-free rig all run the same physics.
+
+use control_core::actuator::SimulatedActuator;
+use control_core::ehts::EhtsLoad;
+use control_core::environment::{Environment, VirtualOperator};
+use control_core::rig::TipEnvironment;
+
+/// A 1-DoF device: read the position sensor, write the current reference. Called once per
+/// control period from the control loop: implementations must not allocate, lock or block.
+pub trait Device {
+    /// The position sensor now (m).
+    fn read_position_m(&mut self) -> f64;
+    /// Applies the current reference (A) until the next write. A simulated device advances its
+    /// plant by one period here.
+    fn write_current_a(&mut self, current_a: f64);
+    /// The largest current the amplifier may be commanded (A); the station clamps to it.
+    fn max_current_a(&self) -> f64;
+}
+
+/// Table 4.3's master linear motor held by a virtual operator.
+#[derive(Debug, Clone)]
+pub struct SimulatedMaster {
+    plant: SimulatedActuator,
+    operator: VirtualOperator,
+    period_s: f64,
+    time_s: f64,
+    last_velocity_m_s: f64,
+    hand_force_n: f64,
+}
+
+impl SimulatedMaster {
+    /// The master `plant` moved by `operator`, stepped every `period_s`.
+    #[must_use]
+    pub fn new(plant: SimulatedActuator, operator: VirtualOperator, period_s: f64) -> Self {
+        Self {
+            plant,
+            operator,
+            period_s,
+            time_s: 0.0,
+            last_velocity_m_s: 0.0,
+            hand_force_n: 0.0,
+        }
+    }
+
+    /// The true position (m), for metrics.
+    #[must_use]
+    pub fn true_position_m(&self) -> f64 {
+        self.plant.state().position
+    }
+
+    /// The force the operator's hand put on the master over the last period (N): its actuation
+    /// less what accelerated its own mass.
+    #[must_use]
+    pub fn hand_force_n(&self) -> f64 {
+        self.hand_force_n
+    }
+
+    /// Where the operator wants the master now (m).
+    #[must_use]
+    pub fn operator_target_m(&self) -> f64 {
+        self.operator.motion.at(self.time_s).0
+    }
+}
+
+impl Device for SimulatedMaster {
+    fn read_position_m(&mut self) -> f64 {
+        self.plant.measure_position()
+    }
+
+    fn write_current_a(&mut self, current_a: f64) {
+        self.operator.set_time(self.time_s);
+        self.plant.advance(current_a, &mut self.operator);
+        self.time_s += self.period_s;
+        let s = self.plant.state();
+        let accel = (s.velocity - self.last_velocity_m_s) / self.period_s;
+        self.last_velocity_m_s = s.velocity;
+        self.hand_force_n =
+            self.operator.actuation_force_n(s.position, s.velocity) - self.operator.mass_kg * accel;
+    }
+
+    fn max_current_a(&self) -> f64 {
+        5.0
+    }
+}
+
+/// Table 4.3's slave VCM pushing an EHTS instrument whose tip meets an environment.
+#[derive(Debug, Clone)]
+pub struct SimulatedSlave {
+    plant: SimulatedActuator,
+    load: EhtsLoad<TipEnvironment>,
+    gamma: f64,
+}
+
+impl SimulatedSlave {
+    /// The slave `plant` driving `load` with tip ratio `gamma`.
+    #[must_use]
+    pub fn new(plant: SimulatedActuator, load: EhtsLoad<TipEnvironment>, gamma: f64) -> Self {
+        Self { plant, load, gamma }
+    }
+
+    /// The true position (m, actuator side), for metrics.
+    #[must_use]
+    pub fn true_position_m(&self) -> f64 {
+        self.plant.state().position
+    }
+
+    /// The true force the environment puts on the tip now (N).
+    pub fn contact_force_n(&mut self) -> f64 {
+        let s = self.plant.state();
+        self.load
+            .tip()
+            .reaction_force(self.gamma * s.position, self.gamma * s.velocity)
+    }
+}
+
+impl Device for SimulatedSlave {
+    fn read_position_m(&mut self) -> f64 {
+        self.plant.measure_position()
+    }
+
+    fn write_current_a(&mut self, current_a: f64) {
+        self.plant.advance(current_a, &mut self.load);
+    }
+
+    fn max_current_a(&self) -> f64 {
+        2.0
+    }
+}
