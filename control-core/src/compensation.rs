@@ -89,39 +89,46 @@ pub struct Cdob<const N: usize> {
     velocity_m_s: SVector<f64, N>,
     next_seq: u32,
     history: Box<[ModelPoint<N>]>,
+    lambda_rebase: f64,
     correction_m: SVector<f64, N>,
     correction_m_s: SVector<f64, N>,
-    /// The last re-based prediction offset, held when an echo is too old for the history.
-    last_offset_m: SVector<f64, N>,
-    last_offset_m_s: SVector<f64, N>,
+    /// The slave's offset from the model at the echoed reference (filtered by `g_r`).
+    model_offset_m: SVector<f64, N>,
+    model_offset_m_s: SVector<f64, N>,
+    /// How many references old the newest usable echo is.
+    behind: u32,
 }
 
 impl<const N: usize> Cdob<N> {
-    /// A CDOB with filter cut-off `cutoff_rad_s` (`g_c`; `f64::INFINITY` for the pure
+    /// A CDOB with correction filter cut-off `cutoff_rad_s` (`g_c`) and re-basing bandwidth
+    /// `rebase_rad_s` (`g_r`; either may be `f64::INFINITY`: both infinite is the pure
     /// re-based predictor), for a loop of period `period`, remembering `history_ticks`
     /// references (the longest round trip it can re-base, e.g. 8192 ticks = 0.82 s at 10 kHz).
     /// The nominal model starts at `start` (the slave's pose when known, else the master's).
     ///
     /// # Errors
-    /// A non-positive cut-off or an empty history.
+    /// A non-positive bandwidth or an empty history.
     pub fn new(
         cutoff_rad_s: f64,
+        rebase_rad_s: f64,
         period: SamplePeriod,
         history_ticks: usize,
         start_position_m: SVector<f64, N>,
     ) -> Result<Self, DesignError> {
-        let cutoff = if cutoff_rad_s == f64::INFINITY {
-            cutoff_rad_s
-        } else {
-            positive("cutoff_rad_s", cutoff_rad_s)?
-        };
         positive("history_ticks", history_ticks as f64)?;
         let ts = period.as_secs();
-        let lambda = if cutoff.is_infinite() {
-            1.0
-        } else {
-            cutoff * ts / (1.0 + cutoff * ts)
+        let lambda = |field, g: f64| -> Result<f64, DesignError> {
+            if g == f64::INFINITY {
+                Ok(1.0)
+            } else {
+                let g = positive(field, g)?;
+                Ok(g * ts / (1.0 + g * ts))
+            }
         };
+        let (lambda, lambda_rebase) = (
+            lambda("cutoff_rad_s", cutoff_rad_s)?,
+            lambda("rebase_rad_s", rebase_rad_s)?,
+        );
         let empty = ModelPoint {
             seq: u32::MAX,
             position_m: start_position_m,
@@ -134,10 +141,12 @@ impl<const N: usize> Cdob<N> {
             velocity_m_s: SVector::zeros(),
             next_seq: 0,
             history: vec![empty; history_ticks].into_boxed_slice(),
+            lambda_rebase,
             correction_m: SVector::zeros(),
             correction_m_s: SVector::zeros(),
-            last_offset_m: SVector::zeros(),
-            last_offset_m_s: SVector::zeros(),
+            model_offset_m: SVector::zeros(),
+            model_offset_m_s: SVector::zeros(),
+            behind: 0,
         })
     }
 
@@ -159,8 +168,8 @@ impl<const N: usize> Cdob<N> {
     }
 
     /// The compensated slave state from the newest received one (module docs' equations).
-    /// An echo of a reference not (or no longer) in the history keeps the last prediction
-    /// offset and reports `round_trip_ticks: None`.
+    /// An echo of a reference not (or no longer) in the history leaves the re-basing offset
+    /// as it was and reports `round_trip_ticks: None`.
     #[inline]
     pub fn estimate(&mut self, received: &EchoedState<N>) -> CdobEstimate<N> {
         let slot = received.echo_seq as usize % self.history.len();
@@ -171,13 +180,21 @@ impl<const N: usize> Cdob<N> {
             .wrapping_sub(received.echo_seq);
         let in_history = point.seq == received.echo_seq && (behind as usize) < self.history.len();
         if in_history {
+            self.behind = behind;
+            let dx = received.position_m - point.position_m;
             let dv = received.velocity_m_s - point.velocity_m_s;
-            self.last_offset_m =
-                (self.position_m - point.position_m) + dv * (f64::from(behind) * self.period_s);
-            self.last_offset_m_s = self.velocity_m_s - point.velocity_m_s;
+            self.model_offset_m += (dx - self.model_offset_m) * self.lambda_rebase;
+            self.model_offset_m_s += (dv - self.model_offset_m_s) * self.lambda_rebase;
         }
-        self.correction_m += (self.last_offset_m - self.correction_m) * self.lambda;
-        self.correction_m_s += (self.last_offset_m_s - self.correction_m_s) * self.lambda;
+        // The nominal model replayed from the (filtered) slave state at the echo.
+        let rebased_m = self.position_m
+            + self.model_offset_m
+            + self.model_offset_m_s * (f64::from(self.behind) * self.period_s);
+        let rebased_m_s = self.velocity_m_s + self.model_offset_m_s;
+        let target_m = rebased_m - received.position_m;
+        let target_m_s = rebased_m_s - received.velocity_m_s;
+        self.correction_m += (target_m - self.correction_m) * self.lambda;
+        self.correction_m_s += (target_m_s - self.correction_m_s) * self.lambda;
         CdobEstimate {
             position_m: received.position_m + self.correction_m,
             velocity_m_s: received.velocity_m_s + self.correction_m_s,
@@ -260,9 +277,15 @@ mod tests {
     }
 
     /// Runs `ticks` ticks; returns the worst |x̂ − x_n| over the last half.
-    fn worst_prediction_error(cutoff: f64, slave_x0: f64, forward: usize, back: usize) -> f64 {
+    fn worst_prediction_error(
+        cutoff: f64,
+        rebase: f64,
+        slave_x0: f64,
+        forward: usize,
+        back: usize,
+    ) -> f64 {
         let period = SamplePeriod::THESIS;
-        let mut cdob = Cdob::<1>::new(cutoff, period, 8192, V1::zeros()).unwrap();
+        let mut cdob = Cdob::<1>::new(cutoff, rebase, period, 8192, V1::zeros()).unwrap();
         let mut slave = DelayedNominalSlave::new(slave_x0, forward, back);
         let mut latest = None;
         let mut worst: f64 = 0.0;
@@ -289,7 +312,7 @@ mod tests {
     #[test]
     fn without_delay_the_estimate_is_the_received_state() {
         let period = SamplePeriod::THESIS;
-        let mut cdob = Cdob::<1>::new(200.0, period, 64, V1::zeros()).unwrap();
+        let mut cdob = Cdob::<1>::new(200.0, f64::INFINITY, period, 64, V1::zeros()).unwrap();
         let mut slave = DelayedNominalSlave::new(0.0, 0, 0);
         for k in 0..1000 {
             let a = reference(k);
@@ -305,7 +328,7 @@ mod tests {
     #[test]
     fn the_pure_predictor_recovers_the_undelayed_slave_exactly() {
         // 50 ms each way at 10 kHz; the slave starts 1 mm away from the model.
-        let err = worst_prediction_error(f64::INFINITY, 1e-3, 500, 500);
+        let err = worst_prediction_error(f64::INFINITY, f64::INFINITY, 1e-3, 500, 500);
         assert!(err < 1e-12, "prediction error {err:e} m");
     }
 
@@ -317,10 +340,19 @@ mod tests {
         // (0.6 µm here), even with a 1 mm start offset.
         let gc = 1000.0;
         let lag_bound = A_PEAK_M_S2 * 0.1 / gc;
-        let rebased = worst_prediction_error(gc, 1e-3, forward, back);
+        let rebased = worst_prediction_error(gc, f64::INFINITY, 1e-3, forward, back);
         assert!(
             rebased < 1.5 * lag_bound,
             "re-based CDOB error {rebased:e} m, bound {lag_bound:e} m"
+        );
+        // Re-basing slowly (g_r = 5 rad/s, a 0.2 s time constant) removes the same offset too:
+        // it starts with the first echo (0.1 s), so at 1 s, where the error is first measured,
+        // e^(−5·0.9) of it can be left.
+        let slow = worst_prediction_error(gc, 5.0, 1e-3, forward, back);
+        let residual = 1e-3 * (-5.0_f64 * 0.9).exp();
+        assert!(
+            slow < residual + 2.0 * lag_bound,
+            "slow re-basing {slow:e} m"
         );
         // The same filter on the classic difference x_n − x_r converges to the model, so the
         // 1 mm offset persists in full.
@@ -355,7 +387,7 @@ mod tests {
         let period = SamplePeriod::THESIS;
         let (gc, v0, lag) = (200.0, 0.01, 30_u32);
         let ts = period.as_secs();
-        let mut cdob = Cdob::<1>::new(gc, period, 64, V1::zeros()).unwrap();
+        let mut cdob = Cdob::<1>::new(gc, f64::INFINITY, period, 64, V1::zeros()).unwrap();
         cdob.push_reference(&V1::new(v0 / ts));
         for _ in 0..lag {
             cdob.push_reference(&V1::zeros());
@@ -390,9 +422,10 @@ mod tests {
     }
 
     #[test]
-    fn an_echo_older_than_the_history_keeps_the_last_offset() {
+    fn without_a_usable_echo_the_estimate_is_the_nominal_model() {
         let period = SamplePeriod::THESIS;
-        let mut cdob = Cdob::<1>::new(f64::INFINITY, period, 8, V1::zeros()).unwrap();
+        let mut cdob =
+            Cdob::<1>::new(f64::INFINITY, f64::INFINITY, period, 8, V1::zeros()).unwrap();
         for _ in 0..20 {
             cdob.push_reference(&V1::new(1.0));
         }
@@ -402,11 +435,10 @@ mod tests {
             echo_seq: 2,
         });
         assert_eq!(est.round_trip_ticks, None);
-        assert_eq!(
-            est.position_m[0], 0.5,
-            "no offset known yet: the received state"
-        );
-        assert!(Cdob::<1>::new(0.0, period, 8, V1::zeros()).is_err());
-        assert!(Cdob::<1>::new(100.0, period, 0, V1::zeros()).is_err());
+        // No usable echo yet: the classic CDOB's answer, the nominal model itself.
+        assert!((est.position_m[0] - cdob.nominal().0[0]).abs() < 1e-12);
+        assert!(Cdob::<1>::new(0.0, 1.0, period, 8, V1::zeros()).is_err());
+        assert!(Cdob::<1>::new(1.0, -1.0, period, 8, V1::zeros()).is_err());
+        assert!(Cdob::<1>::new(100.0, 1.0, period, 0, V1::zeros()).is_err());
     }
 }

@@ -2,8 +2,7 @@
 //! `update` and `advance` after construction. (This binary has its own allocator, so the count
 //! is exact and no other test runs in it concurrently.)
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use alloc_counter::allocations;
 
 use control_core::SamplePeriod;
 use control_core::actuator::{
@@ -26,31 +25,8 @@ use control_core::observer::{
     ReactionForceObserver,
 };
 
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards to the system allocator, only counting calls.
-#[allow(unsafe_code)]
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: alloc_counter::Counting = alloc_counter::Counting;
 
 #[test]
 fn control_steps_bilateral_laws_and_plant_simulation_do_not_allocate() {
@@ -145,14 +121,14 @@ fn control_steps_bilateral_laws_and_plant_simulation_do_not_allocate() {
     });
     let forceps = SliderCrank::TABLE_4_1;
     let three = SideState::<3>::default();
-    let mut cdob = Cdob::<3>::new(1000.0, period, 8192, nalgebra::SVector::zeros()).unwrap();
+    let mut cdob = Cdob::<3>::new(1000.0, 2.0, period, 8192, nalgebra::SVector::zeros()).unwrap();
     // The counter sees allocations (so a zero below means something).
-    let probe_before = ALLOCATIONS.load(Ordering::Relaxed);
+    let probe_before = allocations();
     let probe = std::hint::black_box(vec![0_u8; 64]);
-    assert!(ALLOCATIONS.load(Ordering::Relaxed) > probe_before);
+    assert!(allocations() > probe_before);
     drop(probe);
 
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = allocations();
     let mut sink = 0.0;
     for k in 0..20_000 {
         let q = plant.measure_position();
@@ -180,7 +156,7 @@ fn control_steps_bilateral_laws_and_plant_simulation_do_not_allocate() {
         });
         sink += est.position_m[0];
     }
-    let after = ALLOCATIONS.load(Ordering::Relaxed);
+    let after = allocations();
     assert!(sink.is_finite());
     assert_eq!(
         after - before,

@@ -8,20 +8,24 @@
 //! own state and the newest *delayed* remote state, and sends its position, velocity and force
 //! estimate. Nothing compensates the delay.
 //!
-//! With **`cdob`** (research note §1.4, Option A for the position mode): the **master** runs
-//! the [`Cdob`](control_core::compensation::Cdob) on the slave's position-mode references it
-//! sends, evaluates the law with the *compensated* slave position and velocity (the force
-//! stays delayed), and sends its state plus the slave's position-mode acceleration reference
-//! `R₁₀ Q̈_diff` (`acceleration_ref`) with its sequence number. The **slave** adds its own
-//! force-mode term `R₁₁ Q̈_com` from its fresh force estimate and the master's delayed one,
-//! applies the sum through its DOB (which makes it the nominal plant the CDOB assumes), and
-//! echoes the sequence number of the reference its measurement reflects (`echo_seq`). The
-//! master's nominal model integrates the slave's *whole* reference as the master computes it
-//! (its force mode uses the delayed slave force); re-basing on the echo absorbs the difference
-//! the slave's fresher force estimate makes. (The full Option A,
-//! with the force mode also computed at the master, puts the slave's contact force behind a
-//! whole round trip: with the rig's gains it drove the slave into the soft object's force
-//! limit within 0.85 s at 50 ms each way, `telehaptic-sim`.)
+//! With **`cdob`** (research note §1.4, Option A): the **master** runs the
+//! [`Cdob`](control_core::compensation::Cdob) on the slave references it sends, evaluates the
+//! law with the *compensated* slave position and velocity (the force stays delayed), computes
+//! both sides' acceleration references, and sends its state plus the slave's reference
+//! (`acceleration_ref`) with its sequence number. The **slave** applies the newest received
+//! reference through its own DOB (which is what makes it the nominal plant the CDOB assumes)
+//! and echoes the sequence number of the reference its measurement reflects (`echo_seq`).
+//!
+//! **Measured limits of this scheme with the EHTS slave** (`telehaptic-sim`, 50 ms each way,
+//! 5 s): the slave has no position loop of its own, so (1) the EHTS's static friction holds it
+//! until its DOB winds up against the small references (it stood still for 150 ms after
+//! engaging), then it lurches; (2) its contact force reaches its own acceleration only through
+//! a whole round trip. With a slow re-basing (`g_r` = 2 rad/s, `g_c` = 1000 rad/s) free motion
+//! tracked at 8.1 µm aligned RMS (2.7 % of the amplitude) but the soft-object grasp at 217 µm,
+//! against 4.3 µm and 21 µm for `none`; full re-basing diverged within 0.5 s. Keeping the
+//! force mode at the slave (master sends only the position mode) fixed contact but drifted by
+//! millimetres in free motion: the slave's own terms double-integrate outside the master's
+//! model. Both are recorded in the issue notes; `none` is the default.
 //!
 //! Both send `echo_seq` and `echo_hold_ns` (how long the echoed sample was held), from which
 //! the peer gets RTT without clock sync ([`protocol::timing`]).
@@ -56,11 +60,20 @@ pub enum Compensation {
         /// (√K_p = 100 rad/s with Table 4.3's gains), below the slave DOB's bandwidth.
         #[serde(default = "default_cdob_cutoff")]
         cutoff_rad_s: f64,
+        /// Re-basing bandwidth `g_r` (rad/s): how fast model offsets seen in the echoes are
+        /// removed; far below the position loop's crossover, so the slave's mismatch with the
+        /// nominal model is not fed back through the delay.
+        #[serde(default = "default_cdob_rebase")]
+        rebase_rad_s: f64,
     },
 }
 
 fn default_cdob_cutoff() -> f64 {
     1_000.0
+}
+
+fn default_cdob_rebase() -> f64 {
+    2.0
 }
 
 impl Compensation {
@@ -73,6 +86,7 @@ impl Compensation {
             "none" => Ok(Self::None),
             "cdob" => Ok(Self::Cdob {
                 cutoff_rad_s: default_cdob_cutoff(),
+                rebase_rad_s: default_cdob_rebase(),
             }),
             other => Err(format!("unknown compensation {other:?} (none | cdob)")),
         }
@@ -106,16 +120,6 @@ impl HoldGains {
         kv_per_s: 200.0,
         master_damping_per_s: 20.0,
     };
-}
-
-/// What a CDOB master computes for the slave each period.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct SlaveReference {
-    /// The slave's whole reference as the master sees it (`R₁₀ Q̈_diff + R₁₁ Q̈_com`, with the
-    /// delayed slave force): what the nominal model integrates.
-    model_m_s2: f64,
-    /// The position-mode part it sends (`R₁₀ Q̈_diff`).
-    sent_m_s2: f64,
 }
 
 /// The newest remote sample and when it arrived.
@@ -313,8 +317,8 @@ impl<D: Device> StationCore<D> {
         // 7. The sample for the peer.
         let acceleration_ref = match (&mut self.cdob, a_slave) {
             (Some(cdob), Some(a)) => {
-                self.seq = cdob.push_reference(&SVector::<f64, 1>::new(a.model_m_s2));
-                Some(axes1(a.sent_m_s2))
+                self.seq = cdob.push_reference(&SVector::<f64, 1>::new(a));
+                Some(axes1(a))
             }
             _ => None,
         };
@@ -338,14 +342,14 @@ impl<D: Device> StationCore<D> {
         }
     }
 
-    /// This station's acceleration reference and, at a CDOB master, the slave's references. Per axis, with `R` the law's modal-to-joint map,
+    /// This station's acceleration reference and, at a CDOB master, the slave's. Per axis, with `R` the law's modal-to-joint map,
     /// `q̈_ref = R_row,0 Q̈_diff + R_row,1 Q̈_com` (Eq. 3.10 or its oblique form).
     fn bilateral(
         &self,
         local: &SideState<1>,
         remote: &SideState<1>,
         ramp: f64,
-    ) -> (f64, Option<SlaveReference>) {
+    ) -> (f64, Option<f64>) {
         let alpha = self.law.scaling().alpha;
         let offset = self.align_offset_m * (1.0 - ramp);
         let (mut local, mut remote) = (*local, *remote);
@@ -362,22 +366,16 @@ impl<D: Device> StationCore<D> {
         };
         let (diff, com) = self.law.modal_references(master, slave);
         let r = self.law.modal_to_joint();
-        // A cdob slave: the position mode as the master computed it against the compensated
-        // slave state, the force mode here, with this side's own fresh force estimate (sending
-        // the force mode round the loop would put the slave's contact force behind a whole
-        // round trip).
+        // A cdob slave applies the reference the master computed for it.
         if self.role == Role::Slave
-            && let Some(a_pos) = self.remote.and_then(|r| r.sample.acceleration_ref)
+            && let Some(a) = self.remote.and_then(|r| r.sample.acceleration_ref)
         {
-            return (first(&a_pos) + r[(1, 1)] * com[0], None);
+            return (first(&a), None);
         }
         let a = r[(row, 0)] * diff[0] + r[(row, 1)] * com[0];
-        let slave_refs =
-            (self.role == Role::Master && self.cdob.is_some()).then(|| SlaveReference {
-                model_m_s2: r[(1, 0)] * diff[0] + r[(1, 1)] * com[0],
-                sent_m_s2: r[(1, 0)] * diff[0],
-            });
-        (a, slave_refs)
+        let a_slave = (self.role == Role::Master && self.cdob.is_some())
+            .then(|| r[(1, 0)] * diff[0] + r[(1, 1)] * com[0]);
+        (a, a_slave)
     }
 
     fn outgoing(

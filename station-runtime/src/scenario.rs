@@ -147,7 +147,8 @@ mod tests {
         assert_eq!(
             s.compensation,
             Compensation::Cdob {
-                cutoff_rad_s: 500.0
+                cutoff_rad_s: 500.0,
+                rebase_rad_s: 2.0
             }
         );
         assert_eq!(s.impairment_profile().unwrap().delay_ms, 50.0);

@@ -176,8 +176,12 @@ pub fn run(trial: &VirtualTrial) -> Result<TrialMetrics, SimError> {
     };
     let cdob = match trial.compensation {
         Compensation::None => None,
-        Compensation::Cdob { cutoff_rad_s } => Some(Cdob::new(
+        Compensation::Cdob {
             cutoff_rad_s,
+            rebase_rad_s,
+        } => Some(Cdob::new(
+            cutoff_rad_s,
+            rebase_rad_s,
             period,
             CDOB_HISTORY_TICKS,
             SVector::zeros(),
