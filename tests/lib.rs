@@ -19,3 +19,39 @@ pub fn free_port() -> u16 {
 pub fn python_dir() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("python")
 }
+
+/// The path of a workspace binary, built first (once per test process) with the profile the
+/// tests run under, so a cross-process test never runs a stale binary.
+///
+/// # Panics
+/// If cargo cannot build it.
+#[must_use]
+pub fn workspace_binary(package: &str, bin: &str) -> std::path::PathBuf {
+    use std::sync::Mutex;
+    static BUILD: Mutex<()> = Mutex::new(());
+    let _one_at_a_time = BUILD
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("the workspace root")
+        .to_owned();
+    let release = !cfg!(debug_assertions);
+    let mut cargo = std::process::Command::new(std::env::var("CARGO").unwrap_or("cargo".into()));
+    cargo
+        .current_dir(&root)
+        .args(["build", "--quiet", "-p", package, "--bin", bin]);
+    if release {
+        cargo.arg("--release");
+    }
+    let status = cargo.status().expect("running cargo");
+    assert!(
+        status.success(),
+        "cargo build -p {package} --bin {bin} failed"
+    );
+    let target = std::env::var_os("CARGO_TARGET_DIR")
+        .map_or_else(|| root.join("target"), std::path::PathBuf::from);
+    target
+        .join(if release { "release" } else { "debug" })
+        .join(bin)
+}

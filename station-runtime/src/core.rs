@@ -413,3 +413,79 @@ impl<D: Device> StationCore<D> {
         }
     }
 }
+
+/// The CDOB's reference history: 0.82 s of round trip at 10 kHz.
+pub const CDOB_HISTORY_TICKS: usize = 8192;
+
+/// Both stations' cores on the simulated rig devices for `rig`, with `compensation` and
+/// `limits`: what `telehaptic-sim` runs in one process and each station process runs half of.
+///
+/// # Errors
+/// Refused rig, compensator or limit parameters.
+pub fn simulated_cores(
+    rig: &control_core::rig::RigConfig,
+    compensation: Compensation,
+    limits: crate::supervisor::SafetyLimits,
+) -> Result<
+    (
+        StationCore<crate::device::SimulatedMaster>,
+        StationCore<crate::device::SimulatedSlave>,
+    ),
+    BuildError,
+> {
+    use crate::device::{SimulatedMaster, SimulatedSlave};
+    let period = control_core::SamplePeriod::THESIS;
+    let dt = period.as_secs();
+    let parts = control_core::rig::RigParts::build(rig)?;
+    let cdob = match compensation {
+        Compensation::None => None,
+        Compensation::Cdob {
+            cutoff_rad_s,
+            rebase_rad_s,
+        } => Some(Cdob::new(
+            cutoff_rad_s,
+            rebase_rad_s,
+            period,
+            CDOB_HISTORY_TICKS,
+            SVector::zeros(),
+        )?),
+    };
+    let master = StationCore::new(
+        Role::Master,
+        SimulatedMaster::new(parts.master_plant, parts.operator, dt),
+        parts.master,
+        parts.law,
+        Supervisor::new(limits)?,
+        HoldGains::TABLE_4_3,
+        cdob,
+    );
+    let slave = StationCore::new(
+        Role::Slave,
+        SimulatedSlave::new(parts.slave_plant, parts.slave_load, parts.gamma),
+        parts.slave,
+        parts.law,
+        Supervisor::new(limits)?,
+        HoldGains::TABLE_4_3,
+        None,
+    );
+    Ok((master, slave))
+}
+
+/// A station core could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum BuildError {
+    /// A model, law or compensator parameter was refused.
+    #[error("station parameters: {0}")]
+    Design(#[from] control_core::DesignError),
+    /// A safety limit was refused.
+    #[error(transparent)]
+    Limits(#[from] crate::supervisor::LimitError),
+}
+
+impl<D> StationCore<D> {
+    /// The law's scaling.
+    #[must_use]
+    pub fn scaling(&self) -> control_core::bilateral::Scaling {
+        self.law.scaling()
+    }
+}

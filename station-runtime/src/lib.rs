@@ -8,13 +8,21 @@
 //! - [`supervisor`]: the safety state machine enforced inside the loop;
 //! - [`device`]: the device trait and the simulated master and slave devices;
 //! - [`scenario`]: what a trial is (TOML), shared by stations and the simulator;
+//! - [`rt`]: the real-time thread (absolute deadlines, waiting strategies, affinity,
+//!   `SCHED_FIFO`, `mlockall`) and [`histogram`], its allocation-free timing histograms;
+//! - [`live`]: a live station — the core on the real-time thread, the link on an I/O thread,
+//!   lock-free rings between them;
 //! - [`sim`]: `telehaptic-sim`'s virtual-time trial — both stations' cores over the in-memory
 //!   impaired link, deterministic per seed, faster than real time.
 //!
-//! The real-time thread, the link and recorder tasks and the station binaries build on these.
+//! - [`station`]: what both station binaries do (config, command line, Zenoh, live run).
 
 pub mod core;
 pub mod device;
+pub mod histogram;
+pub mod live;
+pub mod rt;
 pub mod scenario;
 pub mod sim;
+pub mod station;
 pub mod supervisor;

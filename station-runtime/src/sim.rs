@@ -19,22 +19,17 @@
 use std::time::Instant;
 
 use control_core::SamplePeriod;
-use control_core::bilateral::Role;
-use control_core::compensation::Cdob;
-use control_core::rig::{RigConfig, RigParts};
-use nalgebra::SVector;
+use control_core::rig::RigConfig;
 use protocol::clock::ManualClock;
 use protocol::impair::{Impaired, ImpairmentProfile};
 use protocol::memory::MemoryLink;
 use protocol::{Expect, Frame, Heartbeat, Link, Message, Sample, decode_into};
 use serde::Serialize;
 
-use crate::core::{Compensation, HoldGains, StationCore};
-use crate::device::{Device, SimulatedMaster, SimulatedSlave};
-use crate::supervisor::{FaultReason, SafetyLimits, SafetyState, Supervisor};
+use crate::core::{Compensation, StationCore, simulated_cores};
+use crate::device::Device;
+use crate::supervisor::{FaultReason, SafetyLimits, SafetyState};
 
-/// The CDOB's reference history: 0.82 s of round trip at 10 kHz.
-const CDOB_HISTORY_TICKS: usize = 8192;
 /// Largest lag searched for the aligned error (s).
 const MAX_ALIGNMENT_S: f64 = 0.4;
 
@@ -99,15 +94,12 @@ pub struct TrialMetrics {
 /// A trial could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
-    /// A model or law parameter was refused.
-    #[error("trial parameters: {0}")]
-    Design(#[from] control_core::DesignError),
+    /// A station could not be built.
+    #[error(transparent)]
+    Build(#[from] crate::core::BuildError),
     /// The impairment profile was refused.
     #[error("impairment: {0}")]
     Impairment(#[from] protocol::impair::ProfileError),
-    /// A safety limit was refused.
-    #[error(transparent)]
-    Limits(#[from] crate::supervisor::LimitError),
     /// A duration that cannot be run.
     #[error("`{field}` must be positive and finite, got {value}")]
     Duration {
@@ -164,53 +156,23 @@ pub fn run(trial: &VirtualTrial) -> Result<TrialMetrics, SimError> {
         }
     }
     let wall = Instant::now();
-    let period = SamplePeriod::THESIS;
-    let dt = period.as_secs();
-    let parts = RigParts::build(&trial.rig)?;
-    let scaling = parts.law.scaling();
+    let dt = SamplePeriod::THESIS.as_secs();
+    let (master_core, slave_core) = simulated_cores(&trial.rig, trial.compensation, trial.limits)?;
+    let scaling = master_core.scaling();
     let clock = ManualClock::starting_at(0);
     let (a, b) = MemoryLink::pair(64);
     let profile = |seed| ImpairmentProfile {
         seed,
         ..trial.impairment.clone()
     };
-    let cdob = match trial.compensation {
-        Compensation::None => None,
-        Compensation::Cdob {
-            cutoff_rad_s,
-            rebase_rad_s,
-        } => Some(Cdob::new(
-            cutoff_rad_s,
-            rebase_rad_s,
-            period,
-            CDOB_HISTORY_TICKS,
-            SVector::zeros(),
-        )?),
-    };
     let mut master = Station {
-        core: StationCore::new(
-            Role::Master,
-            SimulatedMaster::new(parts.master_plant, parts.operator, dt),
-            parts.master,
-            parts.law,
-            Supervisor::new(trial.limits)?,
-            HoldGains::TABLE_4_3,
-            cdob,
-        ),
+        core: master_core,
         link: Impaired::new(a, clock.clone(), profile(trial.seed))?,
         received: empty_message(),
         delivered: 0,
     };
     let mut slave = Station {
-        core: StationCore::new(
-            Role::Slave,
-            SimulatedSlave::new(parts.slave_plant, parts.slave_load, parts.gamma),
-            parts.slave,
-            parts.law,
-            Supervisor::new(trial.limits)?,
-            HoldGains::TABLE_4_3,
-            None,
-        ),
+        core: slave_core,
         link: Impaired::new(b, clock.clone(), profile(trial.seed.wrapping_add(1)))?,
         received: empty_message(),
         delivered: 0,

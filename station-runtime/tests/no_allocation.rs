@@ -3,48 +3,32 @@
 
 use alloc_counter::allocations;
 use control_core::SamplePeriod;
-use control_core::bilateral::Role;
-use control_core::compensation::Cdob;
-use control_core::rig::{Instrument, RigConfig, RigEnvironment, RigParts};
-use nalgebra::SVector;
-use station_runtime::core::{HoldGains, StationCore};
-use station_runtime::device::{SimulatedMaster, SimulatedSlave};
-use station_runtime::supervisor::{SafetyLimits, Supervisor};
+use control_core::rig::{Instrument, RigConfig, RigEnvironment};
+use station_runtime::core::{Compensation, simulated_cores};
+use station_runtime::supervisor::SafetyLimits;
 
 #[global_allocator]
 static GLOBAL: alloc_counter::Counting = alloc_counter::Counting;
 
 #[test]
 fn the_station_period_does_not_allocate() {
-    let period = SamplePeriod::THESIS;
-    let dt = period.as_secs();
+    let dt = SamplePeriod::THESIS.as_secs();
     let mut cores_run = 0;
     for cdob in [false, true] {
-        let parts = RigParts::build(&RigConfig::thesis(
-            Instrument::Forceps,
-            RigEnvironment::Soft,
-        ))
+        let compensation = if cdob {
+            Compensation::Cdob {
+                cutoff_rad_s: 1000.0,
+                rebase_rad_s: 2.0,
+            }
+        } else {
+            Compensation::None
+        };
+        let (mut master, mut slave) = simulated_cores(
+            &RigConfig::thesis(Instrument::Forceps, RigEnvironment::Soft),
+            compensation,
+            SafetyLimits::default(),
+        )
         .unwrap();
-        let compensator =
-            cdob.then(|| Cdob::new(1000.0, 2.0, period, 8192, SVector::zeros()).unwrap());
-        let mut master = StationCore::new(
-            Role::Master,
-            SimulatedMaster::new(parts.master_plant, parts.operator, dt),
-            parts.master,
-            parts.law,
-            Supervisor::new(SafetyLimits::default()).unwrap(),
-            HoldGains::TABLE_4_3,
-            compensator,
-        );
-        let mut slave = StationCore::new(
-            Role::Slave,
-            SimulatedSlave::new(parts.slave_plant, parts.slave_load, parts.gamma),
-            parts.slave,
-            parts.law,
-            Supervisor::new(SafetyLimits::default()).unwrap(),
-            HoldGains::TABLE_4_3,
-            None,
-        );
         master.supervisor().start();
         slave.supervisor().start();
         // The counter sees allocations (so a zero below means something).
