@@ -40,6 +40,7 @@ fn main() {
     );
     for wait in [
         WaitStrategy::Sleep,
+        WaitStrategy::SleepThenSpin { spin_us: 20 },
         WaitStrategy::SleepThenSpin { spin_us: 60 },
         WaitStrategy::Spin,
     ] {
