@@ -1,6 +1,7 @@
 //! Helpers for the cross-process tests in `tests/tests/`.
 
 use std::net::TcpListener;
+use std::process::Command;
 
 /// A loopback TCP port that was free a moment ago.
 ///
@@ -54,4 +55,164 @@ pub fn workspace_binary(package: &str, bin: &str) -> std::path::PathBuf {
     target
         .join(if release { "release" } else { "debug" })
         .join(bin)
+}
+
+/// A station's `--config` file in `dir`: Zenoh listening on `listen` (and connecting to
+/// `connect`), recording into `dir/<name>-recordings`.
+///
+/// # Panics
+/// If the file cannot be written.
+#[must_use]
+pub fn station_config(
+    dir: &std::path::Path,
+    name: &str,
+    listen: u16,
+    connect: Option<u16>,
+) -> std::path::PathBuf {
+    let connect = connect
+        .map(|p| format!("connect = [\"tcp/127.0.0.1:{p}\"]\n"))
+        .unwrap_or_default();
+    let path = dir.join(format!("{name}.toml"));
+    let recordings = dir.join(format!("{name}-recordings"));
+    std::fs::write(
+        &path,
+        format!(
+            "[zenoh]\nlisten = [\"tcp/127.0.0.1:{listen}\"]\n{connect}\n[recording]\ndir = {:?}\n",
+            recordings.display().to_string()
+        ),
+    )
+    .expect("write config");
+    path
+}
+
+/// The recordings a station with `station_config(dir, name, ..)` wrote, oldest first.
+#[must_use]
+pub fn recordings(dir: &std::path::Path, name: &str) -> Vec<std::path::PathBuf> {
+    let mut files: Vec<_> = std::fs::read_dir(dir.join(format!("{name}-recordings")))
+        .map(|d| {
+            d.filter_map(Result::ok)
+                .map(|e| e.path())
+                .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+                .collect()
+        })
+        .unwrap_or_default();
+    files.sort();
+    files
+}
+
+/// A master and a slave station on their own loopback ports, sharing a trial name and a
+/// temporary directory for configs and recordings.
+#[derive(Debug)]
+pub struct StationPair {
+    /// Configs and recordings.
+    pub dir: std::path::PathBuf,
+    /// The trial's name.
+    pub trial: String,
+    master_bin: std::path::PathBuf,
+    slave_bin: std::path::PathBuf,
+    master_cfg: std::path::PathBuf,
+    slave_cfg: std::path::PathBuf,
+    /// The slave's Zenoh endpoint, for clients.
+    pub slave_endpoint: String,
+}
+
+impl StationPair {
+    /// Builds the station binaries and writes the configs; `tag` names the trial and directory.
+    ///
+    /// # Panics
+    /// If building or writing fails.
+    #[must_use]
+    pub fn new(tag: &str) -> Self {
+        let master_bin = workspace_binary("master-station", "master-station");
+        let slave_bin = workspace_binary("slave-station", "slave-station");
+        let dir = std::env::temp_dir().join(format!("telehaptic-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("test directory");
+        let (slave_port, master_port) = (free_port(), free_port());
+        Self {
+            slave_cfg: station_config(&dir, "slave", slave_port, None),
+            master_cfg: station_config(&dir, "master", master_port, Some(slave_port)),
+            slave_endpoint: format!("tcp/127.0.0.1:{slave_port}"),
+            trial: format!("{tag}-{}", std::process::id()),
+            dir,
+            master_bin,
+            slave_bin,
+        }
+    }
+
+    fn command(&self, bin: &std::path::Path, cfg: &std::path::Path, args: &[&str]) -> Command {
+        let mut c = Command::new(bin);
+        c.args(["--trial", &self.trial, "--json", "--config"])
+            .arg(cfg)
+            .args(args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped());
+        c
+    }
+
+    /// A `master-station` command with `args` added.
+    #[must_use]
+    pub fn master(&self, args: &[&str]) -> Command {
+        self.command(&self.master_bin, &self.master_cfg, args)
+    }
+
+    /// A `slave-station` command with `args` added.
+    #[must_use]
+    pub fn slave(&self, args: &[&str]) -> Command {
+        self.command(&self.slave_bin, &self.slave_cfg, args)
+    }
+}
+
+impl Drop for StationPair {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+}
+
+/// A finished station's JSON summary.
+///
+/// # Panics
+/// If the station failed or printed no JSON summary.
+#[must_use]
+pub fn summary(name: &str, out: &std::process::Output) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "{name} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "{name}: no JSON summary ({e}): {}",
+            String::from_utf8_lossy(&out.stdout)
+        )
+    })
+}
+
+/// Reads a recording with the Python `mcap` package (`tests/python/read_recording.py`).
+///
+/// # Panics
+/// If Python or the package is missing, or the script fails.
+#[must_use]
+pub fn python_read_recording(path: &std::path::Path) -> serde_json::Value {
+    let out = Command::new("python3")
+        .arg(python_dir().join("read_recording.py"))
+        .arg(path)
+        .output()
+        .expect("python3 with mcap (pip install mcap==1.6.0; .ci/run installs it)");
+    assert!(
+        out.status.success(),
+        "read_recording.py failed on {}: {}",
+        path.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("one JSON line")
+}
+
+/// `CLOCK_MONOTONIC` now (ns): the clock the stations stamp their records with.
+#[must_use]
+pub fn monotonic_ns() -> u64 {
+    let t = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC).expect("CLOCK_MONOTONIC");
+    t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
 }

@@ -327,6 +327,12 @@ impl<D: DisturbanceObserver, R: DisturbanceObserver> BilateralSide<D, R> {
         self
     }
 
+    /// The nominal plant the side's acceleration control inverts.
+    #[must_use]
+    pub fn nominal(&self) -> NominalPlant {
+        self.acceleration.nominal()
+    }
+
     /// Runs the observers on the position measured now: position, velocity (DOB) and external
     /// force (`−` the RFOB's load estimate).
     #[inline]

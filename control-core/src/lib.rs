@@ -14,6 +14,7 @@
 //! - [`forceps`]: the slider-crank forceps' kinematics and grasp-force mapping (Eq. 4.11–4.18);
 //! - [`bilateral`]: 4-channel bilateral control in modal space, scaled and oblique (ch. 3);
 //! - [`compensation`]: delay compensation (CDOB with echo re-basing);
+//! - [`passivity`]: the time-domain passivity observer and controller on the network;
 //! - [`analysis`]: polynomials, Routh–Hurwitz, frequency responses, peaks and cut-offs of the
 //!   DOB, position and force loops (Eq. 2.34–2.57, 2.64–2.65);
 //! - [`rig`]: a delay-free bilateral rig (master, EHTS slave, environment) in virtual time;
@@ -32,6 +33,7 @@ pub mod environment;
 pub mod error;
 pub mod forceps;
 pub mod observer;
+pub mod passivity;
 pub mod rig;
 pub mod scenario;
 pub mod timing;

@@ -783,6 +783,11 @@ impl<L: Link, C: Clock> Link for Impaired<L, C> {
         self.poll_arrivals()?;
         Ok(Self::pop_due(&mut self.control, self.clock.now_ns()))
     }
+
+    fn publish_status(&mut self, status: &crate::status::StationStatus) -> Result<bool, LinkError> {
+        // Status is monitoring, not the control channel: it is not impaired.
+        self.inner.publish_status(status)
+    }
 }
 
 #[cfg(test)]

@@ -9,6 +9,8 @@ use std::time::Duration;
 
 use thiserror::Error;
 
+use crate::status::StationStatus;
+
 use crate::message::{EncodeError, MAX_FRAME_BYTES, Message, encode};
 
 /// One encoded frame, stored inline.
@@ -122,6 +124,17 @@ pub trait Link {
     /// # Errors
     /// [`LinkError`] if the link is unusable.
     fn try_recv_control(&mut self) -> Result<Option<Frame>, LinkError>;
+
+    /// Publishes this station's status where monitoring clients read it. Returns whether the
+    /// transport has a status channel: the default (in-memory and point-to-point links) has
+    /// none and publishes nothing.
+    ///
+    /// # Errors
+    /// [`LinkError`] when the transport has a status channel and publishing failed.
+    fn publish_status(&mut self, status: &StationStatus) -> Result<bool, LinkError> {
+        let _ = status;
+        Ok(false)
+    }
 }
 
 /// A bounded, thread-safe queue of frames between a transport's receive side and the link's

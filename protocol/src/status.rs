@@ -11,7 +11,7 @@ use crate::message::Role;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StationStatus {
-    /// Schema version of this document.
+    /// Schema version of this document ([`STATUS_SCHEMA`]).
     pub schema: u32,
     /// The trial.
     pub trial: String,
@@ -23,24 +23,138 @@ pub struct StationStatus {
     pub fault: Option<String>,
     /// Station monotonic time (ns).
     pub time_ns: u64,
-    /// Measured control rate (Hz).
-    pub loop_rate_hz: f64,
-    /// Control periods that missed their deadline.
-    pub overruns: u64,
-    /// Latest round-trip time to the peer (µs).
-    pub rtt_us: Option<f64>,
-    /// Peer clock minus local clock (µs).
-    pub clock_offset_us: Option<f64>,
-    /// Samples lost from the peer.
-    pub samples_lost: u64,
-    /// The impairment injected on this station's link, if any.
+    /// The delay compensation running (`none`, `cdob`, …).
+    pub compensation: String,
+    /// Whether the handshake with the peer succeeded (and how many sessions so far).
+    pub sessions: u32,
+    /// The control loop over the last status interval.
+    pub timing: LoopStatus,
+    /// The link to the peer.
+    pub link: LinkStatus,
+    /// Tracking and forces.
+    pub tracking: TrackingStatus,
+    /// The recorder, if recording.
+    pub recorder: Option<RecorderStatus>,
+    /// The impairment injected on this station's receive side, if any.
     pub impairment: Option<ImpairmentProfile>,
 }
 
+/// Control-loop timing over the last status interval.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoopStatus {
+    /// Measured control rate (Hz).
+    pub rate_hz: f64,
+    /// Periods run since start.
+    pub periods: u64,
+    /// Start lateness, median (µs).
+    pub lateness_p50_us: f64,
+    /// Start lateness, 99th percentile (µs).
+    pub lateness_p99_us: f64,
+    /// Largest start lateness (µs).
+    pub lateness_max_us: f64,
+    /// Periods that started a whole period late or later, since start.
+    pub late_periods: u64,
+}
+
+/// The link to the peer.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkStatus {
+    /// Latest round-trip time (µs), from the echoes.
+    pub rtt_us: Option<f64>,
+    /// One-way delay estimate (µs): half the round trip.
+    pub one_way_delay_us: Option<f64>,
+    /// Age of the newest remote sample when last used (µs).
+    pub remote_age_us: Option<f64>,
+    /// Samples sent since start.
+    pub samples_sent: u64,
+    /// Samples received since start.
+    pub samples_received: u64,
+    /// Remote samples never seen (gaps in their sequence numbers) since start.
+    pub samples_lost: u64,
+}
+
+/// Tracking and forces over the last status interval.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrackingStatus {
+    /// RMS of `q_m − α q_s` as this station saw it (m).
+    pub position_rms_error_m: f64,
+    /// This station's force estimate, latest (N).
+    pub force_n: f64,
+    /// The peer's force as used, latest (N).
+    pub remote_force_n: f64,
+    /// Largest |force estimate| in the interval (N).
+    pub peak_force_n: f64,
+    /// The passivity observer's energy, latest (J).
+    pub passivity_observer_j: f64,
+}
+
+/// The recorder's health.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecorderStatus {
+    /// The file being written.
+    pub file: String,
+    /// Periods written.
+    pub periods_written: u64,
+    /// Periods lost because the ring to the recorder was full.
+    pub overflows: u64,
+    /// Periods waiting in the ring.
+    pub lag_periods: u64,
+}
+
 /// The current schema version.
-pub const STATUS_SCHEMA: u32 = 1;
+pub const STATUS_SCHEMA: u32 = 2;
 
 impl StationStatus {
+    /// A complete status as a station would publish it, for tests here and in other crates.
+    #[cfg(any(test, feature = "test-support"))]
+    #[must_use]
+    pub fn example() -> StationStatus {
+        StationStatus {
+            schema: STATUS_SCHEMA,
+            trial: "t1".into(),
+            role: Role::Slave,
+            state: "engaged".into(),
+            fault: None,
+            time_ns: 5,
+            compensation: "none".into(),
+            sessions: 1,
+            timing: LoopStatus {
+                rate_hz: 9998.7,
+                periods: 10_000,
+                lateness_p50_us: 3.5,
+                lateness_p99_us: 61.0,
+                lateness_max_us: 140.0,
+                late_periods: 3,
+            },
+            link: LinkStatus {
+                rtt_us: Some(310.5),
+                one_way_delay_us: Some(155.25),
+                remote_age_us: Some(40.0),
+                samples_sent: 10_000,
+                samples_received: 9_990,
+                samples_lost: 10,
+            },
+            tracking: TrackingStatus {
+                position_rms_error_m: 2e-6,
+                force_n: 0.3,
+                remote_force_n: -0.3,
+                peak_force_n: 0.4,
+                passivity_observer_j: 1e-5,
+            },
+            recorder: Some(RecorderStatus {
+                file: "recordings/t1-slave.mcap".into(),
+                periods_written: 9_000,
+                overflows: 0,
+                lag_periods: 12,
+            }),
+            impairment: Some("delay=50ms,loss=1%".parse().unwrap()),
+        }
+    }
+
     /// The JSON text.
     ///
     /// # Errors
@@ -64,20 +178,7 @@ mod tests {
 
     #[test]
     fn status_round_trips_as_json() {
-        let s = StationStatus {
-            schema: STATUS_SCHEMA,
-            trial: "t1".into(),
-            role: Role::Slave,
-            state: "engaged".into(),
-            fault: None,
-            time_ns: 5,
-            loop_rate_hz: 9998.7,
-            overruns: 3,
-            rtt_us: Some(310.5),
-            clock_offset_us: Some(-2.0),
-            samples_lost: 0,
-            impairment: Some("delay=50ms,loss=1%".parse().unwrap()),
-        };
+        let s = StationStatus::example();
         let text = s.to_json().unwrap();
         assert!(text.contains("\"role\":\"slave\""), "{text}");
         assert_eq!(StationStatus::from_json(&text).unwrap(), s);

@@ -238,20 +238,6 @@ impl ZenohLink {
         })
     }
 
-    /// Publishes this station's status as JSON on `…/status`.
-    ///
-    /// # Errors
-    /// Serialisation or Zenoh failure.
-    pub fn publish_status(&self, status: &StationStatus) -> Result<(), LinkError> {
-        let json = status
-            .to_json()
-            .map_err(|_| LinkError::Transport("status is not valid JSON"))?;
-        self.session
-            .put(&self.status_key, json)
-            .wait()
-            .map_err(transport)
-    }
-
     /// Received sample frames, for an I/O thread or task that should wait on them and leave the
     /// CPU to Zenoh's runtime instead of spinning on [`Link::try_recv_sample`].
     #[must_use]
@@ -287,5 +273,17 @@ impl Link for ZenohLink {
 
     fn try_recv_control(&mut self) -> Result<Option<Frame>, LinkError> {
         self.controls.pop()
+    }
+
+    /// Publishes the status as JSON on `telehaptic/<trial>/<role>/status`.
+    fn publish_status(&mut self, status: &StationStatus) -> Result<bool, LinkError> {
+        let json = status
+            .to_json()
+            .map_err(|_| LinkError::Transport("status is not valid JSON"))?;
+        self.session
+            .put(&self.status_key, json)
+            .wait()
+            .map_err(transport)?;
+        Ok(true)
     }
 }

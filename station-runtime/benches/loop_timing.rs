@@ -8,7 +8,7 @@
 use std::sync::atomic::AtomicBool;
 
 use control_core::rig::{Instrument, RigConfig, RigEnvironment};
-use station_runtime::core::{Compensation, simulated_cores};
+use station_runtime::core::{Compensation, PassivityConfig, simulated_cores};
 use station_runtime::rt::{
     LoopTiming, RealtimeConfig, WaitStrategy, prepare_current_thread, run_periodic,
 };
@@ -24,7 +24,8 @@ fn arg(args: &[String], flag: &str) -> Option<String> {
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let seconds: f64 = arg(&args, "--seconds").map_or(5.0, |s| s.parse().expect("seconds"));
-    let fifo = arg(&args, "--fifo").map(|s| s.parse().expect("priority 1-99"));
+    // Ordinary scheduling unless asked: the bench compares the waiting strategies alone.
+    let fifo: u8 = arg(&args, "--fifo").map_or(0, |s| s.parse().expect("priority 1-99"));
     let cpu = arg(&args, "--cpu").map(|s| s.parse().expect("cpu index"));
     println!(
         "{:<20} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8}",
@@ -55,6 +56,7 @@ fn main() {
             let (mut master, mut slave) = simulated_cores(
                 &RigConfig::thesis(Instrument::Forceps, RigEnvironment::Soft),
                 Compensation::None,
+                PassivityConfig::default(),
                 SafetyLimits::default(),
             )
             .expect("station cores");

@@ -16,16 +16,16 @@
 //! reference through its own DOB (which is what makes it the nominal plant the CDOB assumes)
 //! and echoes the sequence number of the reference its measurement reflects (`echo_seq`).
 //!
-//! **Measured limits of this scheme with the EHTS slave** (`telehaptic-sim`, 50 ms each way,
-//! 5 s): the slave has no position loop of its own, so (1) the EHTS's static friction holds it
-//! until its DOB winds up against the small references (it stood still for 150 ms after
-//! engaging), then it lurches; (2) its contact force reaches its own acceleration only through
-//! a whole round trip. With a slow re-basing (`g_r` = 2 rad/s, `g_c` = 1000 rad/s) free motion
-//! tracked at 8.1 µm aligned RMS (2.7 % of the amplitude) but the soft-object grasp at 217 µm,
-//! against 4.3 µm and 21 µm for `none`; full re-basing diverged within 0.5 s. Keeping the
-//! force mode at the slave (master sends only the position mode) fixed contact but drifted by
-//! millimetres in free motion: the slave's own terms double-integrate outside the master's
-//! model. Both are recorded in the issue notes; `none` is the default.
+//! **Measured limits of this scheme with the EHTS slave** (`telehaptic-sim run`, 50 ms each
+//! way, ±5 ms, 1 %, 10 s, `g_c` = 1000 rad/s, `g_r` = 2 rad/s): aligned RMS tracking error
+//! 1 868 µm in free motion, 596 µm on the soft object, 577 µm on the hard one, against 5.7,
+//! 18.7 and 98 µm for `none`. The slave has no position loop of its own: (1) the EHTS's static
+//! friction holds it until its DOB winds up against the small references, then it lurches;
+//! (2) its contact force reaches its own acceleration only through a whole round trip; (3) what
+//! the slave and the nominal model disagree on is corrected only through the slow re-basing
+//! (full re-basing diverged within 0.5 s). Keeping the force mode at the slave (the master
+//! sends only the position mode) fixed contact but drifted by millimetres in free motion: the
+//! slave's own terms double-integrate outside the master's model. `none` is the default.
 //!
 //! Both send `echo_seq` and `echo_hold_ns` (how long the echoed sample was held), from which
 //! the peer gets RTT without clock sync ([`protocol::timing`]).
@@ -40,6 +40,7 @@
 
 use control_core::bilateral::{ModalBilateral, Role, SideState};
 use control_core::compensation::{Cdob, EchoedState};
+use control_core::passivity::{TdpaOutput, TdpaPort};
 use control_core::rig::RigSide;
 use nalgebra::SVector;
 use protocol::{Axes, SafetyFlags, Sample};
@@ -102,6 +103,32 @@ impl Compensation {
     }
 }
 
+/// The TDPA passivity observer and controller of a trial ([`control_core::passivity`]). The
+/// observer always runs and is recorded; the controller acts only when switched on.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PassivityConfig {
+    /// Switches the passivity controller on (a safety net; off by default).
+    #[serde(default)]
+    pub controller: bool,
+    /// Largest damping the controller may add (N·s/m).
+    #[serde(default = "default_max_damping")]
+    pub max_damping_n_s_m: f64,
+}
+
+fn default_max_damping() -> f64 {
+    50.0
+}
+
+impl Default for PassivityConfig {
+    fn default() -> Self {
+        Self {
+            controller: false,
+            max_damping_n_s_m: default_max_damping(),
+        }
+    }
+}
+
 /// Gains of the hold behaviours outside `Engaged`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HoldGains {
@@ -142,6 +169,42 @@ pub struct PeriodOutput {
     pub local: SideState<1>,
     /// The remote state the law used (compensated when the CDOB runs).
     pub remote_used: SideState<1>,
+    /// The acceleration reference the device was driven with this period (m/s²): the
+    /// bilateral command, or the hold's outside `Aligning`/`Engaged`.
+    pub acceleration_ref_m_s2: f64,
+    /// The newest remote sample used: its sequence number, position as received (before any
+    /// compensation) and age since arrival (s).
+    pub remote: Option<RemoteSeen>,
+    /// Round trip to the peer (s), measured on the newest echo of one of this station's samples.
+    pub rtt_s: Option<f64>,
+    /// The CDOB's round trip in periods, at a master running it.
+    pub cdob_round_trip_ticks: Option<u32>,
+    /// The TDPA observer and what its controller did this period.
+    pub passivity: TdpaOutput,
+}
+
+/// The newest remote sample as this period used it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RemoteSeen {
+    /// Its sequence number.
+    pub seq: u32,
+    /// Its position as received (m).
+    pub position_m: f64,
+    /// Time since it arrived (s).
+    pub age_s: f64,
+}
+
+/// Send times kept to turn echoes into round trips: 0.82 s at 10 kHz.
+const SENT_HISTORY: usize = 8192;
+
+/// What a station runs on the channel besides the law.
+#[derive(Debug, Clone)]
+pub struct ChannelCompensators {
+    /// The master's CDOB in a `cdob` trial (built for its period); `None` at a slave, which
+    /// applies the references it receives.
+    pub cdob: Option<Cdob<1>>,
+    /// The passivity observer (and controller) on this station's port.
+    pub tdpa: TdpaPort,
 }
 
 /// One station: its device, observers, law, compensator and supervisor.
@@ -154,6 +217,7 @@ pub struct StationCore<D> {
     supervisor: Supervisor,
     hold: HoldGains,
     cdob: Option<Cdob<1>>,
+    tdpa: TdpaPort,
     seq: u32,
     remote: Option<Remote>,
     hold_position_m: f64,
@@ -162,6 +226,9 @@ pub struct StationCore<D> {
     /// At a slave in a `cdob` trial: the sequence number of the reference applied in the
     /// previous period, i.e. the last one reflected in this period's measurement.
     applied_seq: Option<u32>,
+    /// `(seq, send time)` of the last [`SENT_HISTORY`] samples sent, by `seq % SENT_HISTORY`.
+    sent_at_s: Box<[(u32, f64)]>,
+    rtt_s: Option<f64>,
 }
 
 fn axes1(v: f64) -> Axes {
@@ -185,9 +252,7 @@ fn newer(seq: u32, than: u32) -> bool {
 }
 
 impl<D: Device> StationCore<D> {
-    /// A station of `role` on `device`. `cdob` is the master's compensator (built by the
-    /// caller for its period); the slave's is always `None`: in `cdob` trials it applies the
-    /// references it receives.
+    /// A station of `role` on `device`, with its channel compensators.
     #[must_use]
     pub fn new(
         role: Role,
@@ -196,7 +261,7 @@ impl<D: Device> StationCore<D> {
         law: ModalBilateral<1>,
         supervisor: Supervisor,
         hold: HoldGains,
-        cdob: Option<Cdob<1>>,
+        channel: ChannelCompensators,
     ) -> Self {
         Self {
             role,
@@ -205,14 +270,27 @@ impl<D: Device> StationCore<D> {
             law,
             supervisor,
             hold,
-            cdob,
+            cdob: channel.cdob,
+            tdpa: channel.tdpa,
             seq: 0,
             remote: None,
             hold_position_m: 0.0,
             align_offset_m: 0.0,
             last_state: SafetyState::Idle,
             applied_seq: None,
+            sent_at_s: vec![(u32::MAX, f64::NAN); SENT_HISTORY].into_boxed_slice(),
+            rtt_s: None,
         }
+    }
+
+    /// Starts a new session with a (possibly restarted) peer: forgets the previous peer's
+    /// samples, whose sequence numbers the new one does not continue. The supervisor keeps its
+    /// state: a station holding safe re-aligns when the new peer's samples arrive.
+    pub fn begin_session(&mut self) {
+        self.remote = None;
+        self.applied_seq = None;
+        self.rtt_s = None;
+        self.tdpa.reset();
     }
 
     /// The device.
@@ -257,10 +335,18 @@ impl<D: Device> StationCore<D> {
                 sample: *s,
                 arrival_s: now_s,
             });
+            let (seq, sent_s) = self.sent_at_s[s.echo_seq as usize % SENT_HISTORY];
+            if seq == s.echo_seq {
+                let rtt = now_s - sent_s - f64::from(s.echo_hold_ns) * 1e-9;
+                if rtt.is_finite() && rtt >= 0.0 {
+                    self.rtt_s = Some(rtt);
+                }
+            }
         }
         // 3. The remote state the law uses.
         let received = self.received().unwrap_or(local);
         let mut remote_used = received;
+        let mut cdob_round_trip_ticks = None;
         if let (Some(cdob), Some(r)) = (self.cdob.as_mut(), self.remote) {
             let est = cdob.estimate(&EchoedState {
                 position_m: received.position_m,
@@ -269,6 +355,7 @@ impl<D: Device> StationCore<D> {
             });
             remote_used.position_m = est.position_m;
             remote_used.velocity_m_s = est.velocity_m_s;
+            cdob_round_trip_ticks = est.round_trip_ticks;
         }
         // 4. Alignment: entering `Aligning` captures the offset to pull out.
         let state_before = self.supervisor.state();
@@ -282,6 +369,16 @@ impl<D: Device> StationCore<D> {
             Role::Slave => local.force_n[0],
             Role::Master => 0.0,
         };
+        // 5a. The passivity observer on this port; its controller damps while the law runs.
+        let passivity = self.tdpa.step(
+            local.force_n[0],
+            local.velocity_m_s[0],
+            self.remote
+                .and_then(|r| r.sample.energy_j)
+                .map(|e| first(&e)),
+        );
+        let a_local = a_local + passivity.force_n / self.side.nominal().inertia_kg;
+        let mut a_applied = a_local;
         let mut current = self.side.actuate(a_local);
         let state = self.supervisor.update(&SupervisorInputs {
             now_s,
@@ -303,6 +400,7 @@ impl<D: Device> StationCore<D> {
                 }
                 Role::Master => -self.hold.master_damping_per_s * local.velocity_m_s[0],
             };
+            a_applied = a_hold;
             current = self.side.actuate(a_hold);
         }
         self.last_state = state;
@@ -323,6 +421,7 @@ impl<D: Device> StationCore<D> {
             _ => None,
         };
         let sample = self.outgoing(now_s, &local, acceleration_ref, state);
+        self.sent_at_s[sample.seq as usize % SENT_HISTORY] = (sample.seq, now_s);
         if self.cdob.is_none() {
             self.seq = self.seq.wrapping_add(1);
         }
@@ -339,6 +438,15 @@ impl<D: Device> StationCore<D> {
             state,
             local,
             remote_used,
+            acceleration_ref_m_s2: a_applied,
+            remote: self.remote.map(|r| RemoteSeen {
+                seq: r.sample.seq,
+                position_m: first(&r.sample.position),
+                age_s: now_s - r.arrival_s,
+            }),
+            rtt_s: self.rtt_s,
+            cdob_round_trip_ticks,
+            passivity,
         }
     }
 
@@ -408,7 +516,7 @@ impl<D: Device> StationCore<D> {
             velocity: axes1(local.velocity_m_s[0]),
             force: axes1(local.force_n[0]),
             acceleration_ref,
-            energy_j: None,
+            energy_j: Some(axes1(self.tdpa.energy_in_j())),
             flags: SafetyFlags(flags),
         }
     }
@@ -425,6 +533,7 @@ pub const CDOB_HISTORY_TICKS: usize = 8192;
 pub fn simulated_cores(
     rig: &control_core::rig::RigConfig,
     compensation: Compensation,
+    passivity: PassivityConfig,
     limits: crate::supervisor::SafetyLimits,
 ) -> Result<
     (
@@ -450,6 +559,7 @@ pub fn simulated_cores(
             SVector::zeros(),
         )?),
     };
+    let tdpa = TdpaPort::new(dt, passivity.controller, passivity.max_damping_n_s_m)?;
     let master = StationCore::new(
         Role::Master,
         SimulatedMaster::new(parts.master_plant, parts.operator, dt),
@@ -457,7 +567,7 @@ pub fn simulated_cores(
         parts.law,
         Supervisor::new(limits)?,
         HoldGains::TABLE_4_3,
-        cdob,
+        ChannelCompensators { cdob, tdpa },
     );
     let slave = StationCore::new(
         Role::Slave,
@@ -466,7 +576,7 @@ pub fn simulated_cores(
         parts.law,
         Supervisor::new(limits)?,
         HoldGains::TABLE_4_3,
-        None,
+        ChannelCompensators { cdob: None, tdpa },
     );
     Ok((master, slave))
 }

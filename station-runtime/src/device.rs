@@ -19,6 +19,20 @@ pub trait Device {
     fn write_current_a(&mut self, current_a: f64);
     /// The largest current the amplifier may be commanded (A); the station clamps to it.
     fn max_current_a(&self) -> f64;
+    /// What only a simulation knows (true position, true contact force), for recordings and
+    /// metrics. Hardware cannot know it and keeps this default: nothing.
+    fn simulated_truth(&mut self) -> SimulatedTruth {
+        SimulatedTruth::default()
+    }
+}
+
+/// A simulated device's ground truth.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SimulatedTruth {
+    /// The true position (m), not the quantised sensor reading.
+    pub position_m: Option<f64>,
+    /// The true force the environment puts on the tip (N), at a slave.
+    pub contact_force_n: Option<f64>,
 }
 
 /// Table 4.3's master linear motor held by a virtual operator.
@@ -85,6 +99,13 @@ impl Device for SimulatedMaster {
     fn max_current_a(&self) -> f64 {
         5.0
     }
+
+    fn simulated_truth(&mut self) -> SimulatedTruth {
+        SimulatedTruth {
+            position_m: Some(self.true_position_m()),
+            contact_force_n: None,
+        }
+    }
 }
 
 /// Table 4.3's slave VCM pushing an EHTS instrument whose tip meets an environment.
@@ -128,5 +149,12 @@ impl Device for SimulatedSlave {
 
     fn max_current_a(&self) -> f64 {
         2.0
+    }
+
+    fn simulated_truth(&mut self) -> SimulatedTruth {
+        SimulatedTruth {
+            position_m: Some(self.true_position_m()),
+            contact_force_n: Some(self.contact_force_n()),
+        }
     }
 }

@@ -12,6 +12,7 @@
 //!   `SCHED_FIFO`, `mlockall`) and [`histogram`], its allocation-free timing histograms;
 //! - [`live`]: a live station — the core on the real-time thread, the link on an I/O thread,
 //!   lock-free rings between them;
+//! - [`metrics`]: tracking metrics, the same for virtual-time and live trials;
 //! - [`sim`]: `telehaptic-sim`'s virtual-time trial — both stations' cores over the in-memory
 //!   impaired link, deterministic per seed, faster than real time.
 //!
@@ -19,8 +20,10 @@
 
 pub mod core;
 pub mod device;
+pub mod handshake;
 pub mod histogram;
 pub mod live;
+pub mod metrics;
 pub mod rt;
 pub mod scenario;
 pub mod sim;

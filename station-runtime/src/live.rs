@@ -1,39 +1,68 @@
-//! A live station: the [`StationCore`] on the real-time thread, the link on an I/O thread,
-//! and lock-free single-producer/single-consumer rings between them (`../shared/DESIGN.md` §3).
+//! A live station: the [`StationCore`] on the real-time thread, the link on an I/O thread, a
+//! monitor thread for recording, status and logs, and lock-free rings between them
+//! (`../shared/DESIGN.md` §3).
 //!
 //! ```text
-//!   RT thread (run_periodic)                    link thread
-//!   ┌──────────────────────────┐  outgoing   ┌─────────────────────────────┐
-//!   │ newest ← incoming ring   │ ──ring────► │ encode → link.send_sample   │
-//!   │ core.step(now, newest)   │             │ link.try_recv_sample →      │
-//!   │ sample → outgoing ring   │ ◄──ring──── │   decode_into → incoming    │
-//!   └──────────────────────────┘  incoming   └─────────────────────────────┘
+//!   link thread                   RT thread (run_periodic)            monitor thread
+//!   ┌─────────────────────┐ in   ┌─────────────────────────┐ records ┌──────────────────────┐
+//!   │ decode samples      │ ───► │ newest ← incoming ring  │ ──────► │ MCAP recording       │
+//!   │ handshake, e-stop → │ atom │ core.step(now, newest)  │  ring   │ transitions → log    │
+//!   │   atomics           │ ───► │ sample → outgoing ring  │         │ status every 100 ms  │
+//!   │ encode, send        │ ◄─── │ record → records ring   │         └──────────┬───────────┘
+//!   │ publish status      │ out  └─────────────────────────┘                    │ channel
+//!   └─────────────────────┘ ◄───────────────────────────────────────────────────┘
 //! ```
 //!
-//! The control thread never touches the network, a lock or the allocator: it pops decoded
-//! samples and pushes its own (full rings drop and count, they never block). The link thread
-//! owns the transport (and an [`Impaired`] wrapper when the trial injects a network profile)
-//! and polls it every [`LINK_POLL_US`] µs.
+//! The control thread never touches the network, a file, a lock, a log or the allocator: it
+//! pops decoded samples, reads atomics (session, e-stop, acknowledge) and pushes its sample and
+//! its [`PeriodRecord`] (full rings drop and count, they never block). The link thread owns the
+//! transport (and an [`Impaired`] wrapper when the trial injects a network profile), runs the
+//! [`Handshake`] and polls every [`LINK_POLL_US`] µs. The monitor thread writes every period to
+//! the recording, flushing at least every [`FLUSH_INTERVAL`], logs each safety transition and
+//! hands the link thread a status document every [`STATUS_INTERVAL`].
 
+use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::time::Duration;
+use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU32, AtomicU64, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
 
 use control_core::bilateral::Role;
 use protocol::clock::MonotonicClock;
 use protocol::impair::{Impaired, ImpairmentProfile};
-use protocol::{Expect, Frame, Heartbeat, Link, Message, Sample, decode_into};
+use protocol::status::{LinkStatus, LoopStatus, RecorderStatus, StationStatus, TrackingStatus};
+use protocol::{
+    ControlCommand, ControlMessage, Expect, Frame, Heartbeat, Hello, Link, Message, RejectReason,
+    Sample, decode_into,
+};
+use recording::record::{PeriodRecord, TransitionEvent};
+use recording::writer::{FLUSH_INTERVAL, RecordingMetadata, RecordingWriter};
 use serde::Serialize;
 
-use crate::core::StationCore;
+use crate::core::{PeriodOutput, StationCore};
 use crate::device::Device;
+use crate::handshake::{Handshake, HandshakeEvent, reason_name};
+use crate::histogram::DurationHistogram;
 use crate::rt::{LoopTiming, RealtimeConfig, prepare_current_thread, run_periodic};
 use crate::supervisor::{FaultReason, SafetyState};
 
 /// How often the link thread polls its transport (µs).
 pub const LINK_POLL_US: u64 = 50;
-/// Samples buffered in each direction between the threads.
+/// How often the station publishes its status.
+pub const STATUS_INTERVAL: Duration = Duration::from_millis(100);
+/// Samples buffered in each direction between the link and control threads.
 const RING_CAPACITY: usize = 1024;
+/// Periods buffered between the control and monitor threads: 3.3 s at 10 kHz.
+const RECORD_RING_CAPACITY: usize = 32_768;
+
+/// Where a live run records.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordingTarget {
+    /// The MCAP file to create.
+    pub path: PathBuf,
+    /// Resolved scenario and config, impairment, versions, clocks.
+    pub metadata: RecordingMetadata,
+}
 
 /// A live run.
 #[derive(Debug, Clone, PartialEq)]
@@ -44,6 +73,14 @@ pub struct LiveOptions {
     pub seconds: f64,
     /// Injected on this station's receiving side (none when default).
     pub impairment: ImpairmentProfile,
+    /// What this station announces in the handshake.
+    pub hello: Hello,
+    /// The trial's name (for status).
+    pub trial: String,
+    /// The compensation's name (for status).
+    pub compensation: &'static str,
+    /// Where to record, if anywhere.
+    pub recording: Option<RecordingTarget>,
 }
 
 /// Lateness and step-time figures (µs) of the control loop.
@@ -98,12 +135,22 @@ pub struct LiveSummary {
     pub state: SafetyState,
     /// Its reason, if not running normally.
     pub reason: Option<FaultReason>,
+    /// Handshake sessions (1 for a trial without restarts).
+    pub sessions: u32,
+    /// Safety transitions seen.
+    pub transitions: u64,
     /// Periods spent engaged.
     pub engaged_periods: u64,
     /// RMS of `q_m − α q_s` as this station saw it while engaged (m): local position against the
     /// remote state the law used.
     pub position_rms_error_seen_m: f64,
-    /// Samples sent to and received from the link.
+    /// Largest |force estimate| while engaged (N).
+    pub peak_force_n: f64,
+    /// Largest true tip force of a simulated slave over the whole run (N).
+    pub peak_contact_force_n: Option<f64>,
+    /// Median round trip measured on the echoes (µs).
+    pub rtt_p50_us: Option<f64>,
+    /// Samples sent to the link.
     pub samples_sent: u64,
     /// Samples received (after impairment) and decoded.
     pub samples_received: u64,
@@ -111,17 +158,15 @@ pub struct LiveSummary {
     pub frames_rejected: u64,
     /// Samples dropped because a ring between the threads was full.
     pub ring_drops: u64,
+    /// The recording written, if any.
+    pub recording: Option<PathBuf>,
+    /// Periods written to it.
+    pub periods_recorded: u64,
+    /// Periods lost because the recorder's ring was full (0 in a healthy run).
+    pub recorder_overflows: u64,
 }
 
-#[derive(Default)]
-struct LinkCounters {
-    sent: AtomicU64,
-    received: AtomicU64,
-    rejected: AtomicU64,
-    ring_drops: AtomicU64,
-}
-
-/// A live run failed before it could start.
+/// A live run failed.
 #[derive(Debug, thiserror::Error)]
 pub enum LiveError {
     /// The link could not be opened.
@@ -130,47 +175,392 @@ pub enum LiveError {
     /// The impairment profile was refused.
     #[error("impairment: {0}")]
     Impairment(#[from] protocol::impair::ProfileError),
+    /// The recording could not be created or written.
+    #[error("recording: {0}")]
+    Recording(#[from] recording::RecordingError),
+    /// The peer refused the handshake.
+    #[error("the slave refused this master: {}", reason_name(*.0))]
+    Refused(RejectReason),
     /// A thread could not be started or died.
     #[error("{0}")]
     Thread(String),
 }
 
-/// The link thread's loop: until `stop`, forward outgoing samples and decode incoming ones.
+/// What the threads share: counters and the commands the link thread passes to the loop.
+#[derive(Default)]
+struct Shared {
+    sent: AtomicU64,
+    received: AtomicU64,
+    rejected: AtomicU64,
+    ring_drops: AtomicU64,
+    record_overflows: AtomicU64,
+    /// Sessions begun (the link thread increments it on each successful handshake).
+    session: AtomicU32,
+    /// 0, or 1 + the `RejectReason` the peer refused us with.
+    refused: AtomicU8,
+    e_stop: AtomicBool,
+    acknowledge: AtomicBool,
+    stop_link: AtomicBool,
+    rt_done: AtomicBool,
+}
+
+fn reject_code(r: RejectReason) -> u8 {
+    match r {
+        RejectReason::None => 1,
+        RejectReason::VersionMismatch => 2,
+        RejectReason::DofMismatch => 3,
+        RejectReason::RoleConflict => 4,
+        RejectReason::ParamsMismatch => 5,
+    }
+}
+
+fn reject_from_code(c: u8) -> Option<RejectReason> {
+    Some(match c {
+        1 => RejectReason::None,
+        2 => RejectReason::VersionMismatch,
+        3 => RejectReason::DofMismatch,
+        4 => RejectReason::RoleConflict,
+        5 => RejectReason::ParamsMismatch,
+        _ => return None,
+    })
+}
+
+/// The link thread's loop: until `stop_link`, forward samples both ways (incoming only while
+/// paired), run the handshake, take commands and publish status.
 fn pump<L: Link>(
     mut link: L,
+    role: Role,
+    hello: Hello,
     mut outgoing: rtrb::Consumer<Sample>,
     mut incoming: rtrb::Producer<Sample>,
-    stop: &AtomicBool,
-    counters: &LinkCounters,
+    status: &mpsc::Receiver<StationStatus>,
+    shared: &Shared,
 ) {
+    let name = role_name(role);
+    let start = Instant::now();
+    let mut handshake = Handshake::new(hello);
     let mut received = Message::Heartbeat(Heartbeat {
         seq: 0,
         sender_time_ns: 0,
     });
-    while !stop.load(Ordering::Relaxed) {
+    let send_control = |link: &mut L, m: &Message| {
+        if let Err(e) = Frame::encode(1, m).map(|f| link.send_control(&f)) {
+            tracing::warn!(station = name, error = %e, "control frame not encoded");
+        }
+    };
+    while !shared.stop_link.load(Ordering::Relaxed) {
+        let now_s = start.elapsed().as_secs_f64();
         while let Ok(sample) = outgoing.pop() {
-            if let Ok(frame) = Frame::encode(1, &Message::Sample(sample))
+            // No samples before pairing (module docs of `handshake`).
+            if handshake.paired()
+                && let Ok(frame) = Frame::encode(1, &Message::Sample(sample))
                 && link.send_sample(&frame).is_ok()
             {
-                counters.sent.fetch_add(1, Ordering::Relaxed);
+                shared.sent.fetch_add(1, Ordering::Relaxed);
             }
         }
         while let Ok(Some(frame)) = link.try_recv_sample() {
             match decode_into(frame.as_slice(), &Expect::ANY, &mut received) {
                 Ok(_) => {
                     if let Message::Sample(s) = &received {
-                        counters.received.fetch_add(1, Ordering::Relaxed);
-                        if incoming.push(*s).is_err() {
-                            counters.ring_drops.fetch_add(1, Ordering::Relaxed);
+                        shared.received.fetch_add(1, Ordering::Relaxed);
+                        handshake.on_sample();
+                        if handshake.paired() && incoming.push(*s).is_err() {
+                            shared.ring_drops.fetch_add(1, Ordering::Relaxed);
                         }
                     }
                 }
                 Err(_) => {
-                    counters.rejected.fetch_add(1, Ordering::Relaxed);
+                    shared.rejected.fetch_add(1, Ordering::Relaxed);
                 }
             }
         }
+        while let Ok(Some(frame)) = link.try_recv_control() {
+            let message = match protocol::decode(frame.as_slice(), &Expect::ANY) {
+                Ok((_, m)) => m,
+                Err(e) => {
+                    tracing::warn!(station = name, error = %e, "control frame refused");
+                    continue;
+                }
+            };
+            if let Message::Control(ControlMessage { command, .. }) = message {
+                match command {
+                    ControlCommand::EStop => {
+                        tracing::warn!(station = name, "e-stop received");
+                        shared.e_stop.store(true, Ordering::Release);
+                    }
+                    ControlCommand::AcknowledgeFault => {
+                        tracing::info!(station = name, "fault acknowledgement received");
+                        shared.e_stop.store(false, Ordering::Release);
+                        shared.acknowledge.store(true, Ordering::Release);
+                    }
+                    other => tracing::info!(station = name, command = ?other, "command ignored"),
+                }
+                continue;
+            }
+            let (reply, event) = handshake.on_message(&message, now_s);
+            if let Some(reply) = reply {
+                send_control(&mut link, &reply);
+            }
+            match event {
+                Some(HandshakeEvent::Paired { session }) => {
+                    tracing::info!(station = name, session, "paired with the peer");
+                    shared.session.store(session, Ordering::Release);
+                }
+                Some(HandshakeEvent::RefusedPeer(r)) => {
+                    tracing::error!(
+                        station = name,
+                        reason = reason_name(r),
+                        "refused the peer's hello"
+                    );
+                }
+                Some(HandshakeEvent::RefusedByPeer(r)) => {
+                    tracing::error!(
+                        station = name,
+                        reason = reason_name(r),
+                        "the peer refused us"
+                    );
+                    shared.refused.store(reject_code(r), Ordering::Release);
+                }
+                None => {}
+            }
+        }
+        if let Some(hello) = handshake.poll(now_s) {
+            send_control(&mut link, &hello);
+        }
+        while let Ok(s) = status.try_recv() {
+            if let Err(e) = link.publish_status(&s) {
+                tracing::warn!(station = name, error = %e, "status not published");
+            }
+        }
         std::thread::sleep(Duration::from_micros(LINK_POLL_US));
+    }
+}
+
+/// The per-period record the control thread hands the monitor.
+fn period_record(
+    clock: &crate::rt::PeriodClock,
+    out: &PeriodOutput,
+    reason: Option<FaultReason>,
+    truth: crate::device::SimulatedTruth,
+) -> PeriodRecord {
+    PeriodRecord {
+        time_ns: clock.monotonic_ns,
+        period: clock.index,
+        lateness_ns: clock.lateness_ns,
+        state: out.state.as_str(),
+        reason: reason.map(FaultReason::as_str),
+        position_m: out.local.position_m[0],
+        velocity_m_s: out.local.velocity_m_s[0],
+        force_n: out.local.force_n[0],
+        remote_seq: out.remote.map(|r| r.seq),
+        remote_age_s: out.remote.map(|r| r.age_s),
+        received_position_m: out.remote.map(|r| r.position_m),
+        remote_position_m: out.remote_used.position_m[0],
+        remote_velocity_m_s: out.remote_used.velocity_m_s[0],
+        remote_force_n: out.remote_used.force_n[0],
+        acceleration_ref_m_s2: out.acceleration_ref_m_s2,
+        current_a: out.current_a,
+        rtt_s: out.rtt_s,
+        cdob_round_trip_ticks: out.cdob_round_trip_ticks,
+        passivity_observer_j: out.passivity.observer_j,
+        passivity_damping_n_s_m: out.passivity.damping_n_s_m,
+        true_position_m: truth.position_m,
+        contact_force_n: truth.contact_force_n,
+    }
+}
+
+/// What the monitor thread accumulates from the records.
+struct Monitor {
+    role: Role,
+    alpha: f64,
+    trial: String,
+    compensation: &'static str,
+    impairment: Option<ImpairmentProfile>,
+    writer: Option<RecordingWriter>,
+    last: Option<PeriodRecord>,
+    transitions: u64,
+    engaged: u64,
+    err_sq: f64,
+    peak_force_n: f64,
+    peak_contact_n: Option<f64>,
+    rtt: DurationHistogram,
+    lost: u64,
+    // The status interval's figures.
+    window_lateness: DurationHistogram,
+    window_err_sq: f64,
+    window_n: u64,
+    window_peak_n: f64,
+    window_start: Option<(u64, u64)>,
+    late_periods: u64,
+    period_ns: u64,
+}
+
+impl Monitor {
+    fn record(&mut self, r: &PeriodRecord) -> Result<(), recording::RecordingError> {
+        if let Some(w) = self.writer.as_mut() {
+            w.write_period(r)?;
+        }
+        if let Some(prev) = self.last
+            && (prev.state != r.state || prev.reason != r.reason)
+        {
+            self.transitions += 1;
+            let event = TransitionEvent {
+                time_ns: r.time_ns,
+                period: r.period,
+                from: prev.state,
+                to: r.state,
+                reason: r.reason,
+            };
+            let station = role_name(self.role);
+            if r.reason.is_some() {
+                tracing::warn!(
+                    station,
+                    from = prev.state,
+                    to = r.state,
+                    reason = r.reason.unwrap_or("none"),
+                    period = r.period,
+                    "safety transition"
+                );
+            } else {
+                tracing::info!(
+                    station,
+                    from = prev.state,
+                    to = r.state,
+                    period = r.period,
+                    "safety transition"
+                );
+            }
+            if let Some(w) = self.writer.as_mut() {
+                w.write_event(&event)?;
+            }
+        }
+        if let (Some(prev), Some(seq)) = (self.last.and_then(|p| p.remote_seq), r.remote_seq) {
+            let gap = seq.wrapping_sub(prev);
+            if gap > 1 && gap < u32::MAX / 2 {
+                self.lost += u64::from(gap - 1);
+            }
+        }
+        let err = match self.role {
+            Role::Master => r.position_m - self.alpha * r.remote_position_m,
+            Role::Slave => r.remote_position_m - self.alpha * r.position_m,
+        };
+        if r.state == SafetyState::Engaged.as_str() {
+            self.engaged += 1;
+            self.err_sq += err * err;
+            self.peak_force_n = self.peak_force_n.max(r.force_n.abs());
+        }
+        if let Some(f) = r.contact_force_n {
+            self.peak_contact_n = Some(self.peak_contact_n.unwrap_or(0.0).max(f.abs()));
+        }
+        if let Some(rtt) = r.rtt_s
+            && self.last.and_then(|p| p.rtt_s) != Some(rtt)
+        {
+            self.rtt.record((rtt * 1e9) as u64);
+        }
+        self.window_lateness.record(r.lateness_ns);
+        if r.lateness_ns >= self.period_ns {
+            self.late_periods += 1;
+        }
+        self.window_err_sq += err * err;
+        self.window_n += 1;
+        self.window_peak_n = self.window_peak_n.max(r.force_n.abs());
+        if self.window_start.is_none() {
+            self.window_start = Some((r.time_ns, r.period));
+        }
+        self.last = Some(*r);
+        Ok(())
+    }
+
+    fn status(&mut self, shared: &Shared, sessions: u32, lag: u64) -> Option<StationStatus> {
+        let last = self.last?;
+        let us = |ns: u64| ns as f64 / 1e3;
+        let rate_hz = match self.window_start {
+            Some((t0, p0)) if last.time_ns > t0 => {
+                (last.period - p0) as f64 / ((last.time_ns - t0) as f64 * 1e-9)
+            }
+            _ => 0.0,
+        };
+        let status = StationStatus {
+            schema: protocol::status::STATUS_SCHEMA,
+            trial: self.trial.clone(),
+            role: wire_role(self.role),
+            state: last.state.into(),
+            fault: last.reason.map(str::to_owned),
+            time_ns: last.time_ns,
+            compensation: self.compensation.into(),
+            sessions,
+            timing: LoopStatus {
+                rate_hz,
+                periods: last.period + 1,
+                lateness_p50_us: us(self.window_lateness.quantile_ns(0.5)),
+                lateness_p99_us: us(self.window_lateness.quantile_ns(0.99)),
+                lateness_max_us: us(self.window_lateness.max_ns()),
+                late_periods: self.late_periods,
+            },
+            link: LinkStatus {
+                rtt_us: last.rtt_s.map(|s| s * 1e6),
+                one_way_delay_us: last.rtt_s.map(|s| s * 0.5e6),
+                remote_age_us: last.remote_age_s.map(|s| s * 1e6),
+                samples_sent: shared.sent.load(Ordering::Relaxed),
+                samples_received: shared.received.load(Ordering::Relaxed),
+                samples_lost: self.lost,
+            },
+            tracking: TrackingStatus {
+                position_rms_error_m: (self.window_err_sq / self.window_n.max(1) as f64).sqrt(),
+                force_n: last.force_n,
+                remote_force_n: last.remote_force_n,
+                peak_force_n: self.window_peak_n,
+                passivity_observer_j: last.passivity_observer_j,
+            },
+            recorder: self.writer.as_ref().map(|w| RecorderStatus {
+                file: w.path().display().to_string(),
+                periods_written: w.counts().periods,
+                overflows: shared.record_overflows.load(Ordering::Relaxed),
+                lag_periods: lag,
+            }),
+            impairment: self.impairment.clone(),
+        };
+        self.window_lateness.reset();
+        self.window_err_sq = 0.0;
+        self.window_n = 0;
+        self.window_peak_n = 0.0;
+        self.window_start = None;
+        Some(status)
+    }
+}
+
+/// The monitor thread's loop: drain records until the control thread is done.
+fn monitor_loop(
+    mut monitor: Monitor,
+    mut records: rtrb::Consumer<PeriodRecord>,
+    status_tx: &mpsc::SyncSender<StationStatus>,
+    shared: &Shared,
+) -> Result<Monitor, recording::RecordingError> {
+    let (mut last_flush, mut last_status) = (Instant::now(), Instant::now());
+    loop {
+        let done = shared.rt_done.load(Ordering::Acquire);
+        while let Ok(r) = records.pop() {
+            monitor.record(&r)?;
+        }
+        if last_flush.elapsed() >= FLUSH_INTERVAL / 2 {
+            if let Some(w) = monitor.writer.as_mut() {
+                w.flush()?;
+            }
+            last_flush = Instant::now();
+        }
+        if last_status.elapsed() >= STATUS_INTERVAL {
+            let sessions = shared.session.load(Ordering::Relaxed);
+            if let Some(s) = monitor.status(shared, sessions, records.slots() as u64) {
+                // A full channel means the link thread is behind: skip, the next one follows.
+                let _ = status_tx.try_send(s);
+            }
+            last_status = Instant::now();
+        }
+        if done && records.is_empty() {
+            return Ok(monitor);
+        }
+        std::thread::sleep(Duration::from_millis(2));
     }
 }
 
@@ -178,7 +568,8 @@ fn pump<L: Link>(
 /// thread, so the transport need not be `Send`).
 ///
 /// # Errors
-/// [`LiveError`] when the link cannot be opened or a thread fails.
+/// [`LiveError`] when the link or recording cannot be opened, the peer refuses the handshake,
+/// or a thread fails.
 pub fn run_live<D, L, F>(
     role: Role,
     mut core: StationCore<D>,
@@ -192,23 +583,36 @@ where
 {
     let (out_tx, out_rx) = rtrb::RingBuffer::<Sample>::new(RING_CAPACITY);
     let (in_tx, mut in_rx) = rtrb::RingBuffer::<Sample>::new(RING_CAPACITY);
-    let stop_link = Arc::new(AtomicBool::new(false));
-    let counters = Arc::new(LinkCounters::default());
-    let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<(), String>>();
+    let (rec_tx, rec_rx) = rtrb::RingBuffer::<PeriodRecord>::new(RECORD_RING_CAPACITY);
+    let (status_tx, status_rx) = mpsc::sync_channel::<StationStatus>(4);
+    let shared = Arc::new(Shared::default());
     let impairment = options.impairment.clone();
     impairment.validate()?;
+    let writer = match &options.recording {
+        Some(target) => Some(RecordingWriter::create(&target.path, &target.metadata)?),
+        None => None,
+    };
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<(), String>>();
+    let hello = options.hello;
+    let io_fifo = options.realtime.io_fifo_priority;
     let link_thread = {
-        let (stop, counters) = (stop_link.clone(), counters.clone());
+        let shared = shared.clone();
         std::thread::Builder::new()
             .name(format!("{}-link", role_name(role)))
-            .spawn(move || match open_link() {
+            .spawn(move || {
+                if io_fifo > 0
+                    && let Err(why) = crate::rt::set_current_thread_fifo(io_fifo)
+                {
+                    tracing::warn!(station = role_name(role), why = %why, "link thread: real-time setting not applied");
+                }
+                match open_link() {
                 Ok(link) => {
                     let _ = ready_tx.send(Ok(()));
                     if impairment == ImpairmentProfile::default() {
-                        pump(link, out_rx, in_tx, &stop, &counters);
+                        pump(link, role, hello, out_rx, in_tx, &status_rx, &shared);
                     } else {
                         match Impaired::new(link, MonotonicClock::new(), impairment) {
-                            Ok(impaired) => pump(impaired, out_rx, in_tx, &stop, &counters),
+                            Ok(l) => pump(l, role, hello, out_rx, in_tx, &status_rx, &shared),
                             Err(e) => {
                                 let _ = ready_tx.send(Err(e.to_string()));
                             }
@@ -218,7 +622,7 @@ where
                 Err(e) => {
                     let _ = ready_tx.send(Err(e));
                 }
-            })
+            }})
             .map_err(|e| LiveError::Thread(format!("starting the link thread: {e}")))?
     };
     ready_rx
@@ -226,118 +630,279 @@ where
         .map_err(|_| LiveError::Thread("the link thread died while opening".into()))?
         .map_err(LiveError::Link)?;
 
+    let monitor = Monitor {
+        role,
+        alpha: core.scaling().alpha,
+        trial: options.trial.clone(),
+        compensation: options.compensation,
+        impairment: (options.impairment != ImpairmentProfile::default())
+            .then(|| options.impairment.clone()),
+        writer,
+        last: None,
+        transitions: 0,
+        engaged: 0,
+        err_sq: 0.0,
+        peak_force_n: 0.0,
+        peak_contact_n: None,
+        rtt: DurationHistogram::new(),
+        lost: 0,
+        window_lateness: DurationHistogram::new(),
+        window_err_sq: 0.0,
+        window_n: 0,
+        window_peak_n: 0.0,
+        window_start: None,
+        late_periods: 0,
+        period_ns: (1e9 / options.realtime.rate_hz) as u64,
+    };
+    let monitor_thread = {
+        let shared = shared.clone();
+        std::thread::Builder::new()
+            .name(format!("{}-monitor", role_name(role)))
+            .spawn(move || monitor_loop(monitor, rec_rx, &status_tx, &shared))
+            .map_err(|e| LiveError::Thread(format!("starting the monitor thread: {e}")))?
+    };
+
     let realtime = options.realtime.clone();
     let seconds = options.seconds;
-    let counters_rt = counters.clone();
+    let shared_rt = shared.clone();
     let rt_thread = std::thread::Builder::new()
         .name(format!("{}-control", role_name(role)))
         .spawn(move || {
+            let shared = shared_rt;
             let outcomes = prepare_current_thread(&realtime);
             let stop = AtomicBool::new(false);
             let mut timing = LoopTiming::default();
             let periods = (seconds * realtime.rate_hz).round() as u64;
-            let mut out_tx = out_tx;
-            let (mut engaged, mut err_sq) = (0_u64, 0.0_f64);
-            core.supervisor().start();
-            let mut last = None;
+            let (mut out_tx, mut rec_tx) = (out_tx, rec_tx);
+            let mut session = 0;
+            let mut last = (SafetyState::Idle, None);
             run_periodic(&realtime, &stop, Some(periods), &mut timing, |c| {
+                if shared.refused.load(Ordering::Acquire) != 0 {
+                    stop.store(true, Ordering::Relaxed);
+                }
+                let now_session = shared.session.load(Ordering::Acquire);
+                if now_session != session {
+                    session = now_session;
+                    while in_rx.pop().is_ok() {}
+                    core.begin_session();
+                    core.supervisor().start();
+                }
                 let mut newest = None;
                 while let Ok(s) = in_rx.pop() {
                     newest = Some(s);
                 }
-                let out = core.step(c.now_s, newest.as_ref(), false);
+                if shared.acknowledge.swap(false, Ordering::AcqRel) {
+                    core.supervisor().acknowledge(c.now_s);
+                    core.supervisor().start();
+                }
+                let e_stop = shared.e_stop.load(Ordering::Acquire);
+                let out = core.step(c.now_s, newest.as_ref(), e_stop);
                 if out_tx.push(out.sample).is_err() {
-                    counters_rt.ring_drops.fetch_add(1, Ordering::Relaxed);
+                    shared.ring_drops.fetch_add(1, Ordering::Relaxed);
                 }
-                if out.state == SafetyState::Engaged {
-                    let e = match role {
-                        Role::Master => out.local.position_m[0] - out.remote_used.position_m[0],
-                        Role::Slave => out.remote_used.position_m[0] - out.local.position_m[0],
-                    };
-                    engaged += 1;
-                    err_sq += e * e;
+                let reason = core.supervisor().reason();
+                last = (out.state, reason);
+                let truth = core.device().simulated_truth();
+                if rec_tx.push(period_record(&c, &out, reason, truth)).is_err() {
+                    shared.record_overflows.fetch_add(1, Ordering::Relaxed);
                 }
-                last = Some((out.state, core.supervisor().reason()));
             });
-            (outcomes, timing, engaged, err_sq, last)
+            shared.rt_done.store(true, Ordering::Release);
+            (outcomes, timing, last)
         })
         .map_err(|e| LiveError::Thread(format!("starting the control thread: {e}")))?;
-    let (outcomes, timing, engaged, err_sq, last) = rt_thread
-        .join()
-        .map_err(|_| LiveError::Thread("the control thread panicked".into()))?;
-    stop_link.store(true, Ordering::Relaxed);
-    link_thread
-        .join()
-        .map_err(|_| LiveError::Thread("the link thread panicked".into()))?;
+    let rt = rt_thread.join();
+    shared.rt_done.store(true, Ordering::Release);
+    let monitor = monitor_thread.join();
+    shared.stop_link.store(true, Ordering::Relaxed);
+    let link = link_thread.join();
+    let (outcomes, timing, last) =
+        rt.map_err(|_| LiveError::Thread("the control thread panicked".into()))?;
+    let monitor =
+        monitor.map_err(|_| LiveError::Thread("the monitor thread panicked".into()))??;
+    link.map_err(|_| LiveError::Thread("the link thread panicked".into()))?;
     for o in &outcomes {
         if let Err(why) = &o.result {
-            eprintln!(
-                "{}: real-time setting {} not applied: {why}",
-                role_name(role),
-                o.setting
+            tracing::warn!(
+                station = role_name(role),
+                setting = o.setting,
+                why = %why,
+                "real-time setting not applied"
             );
         }
     }
-    let (state, reason) = last.unwrap_or((SafetyState::Idle, None));
+    if let Some(r) = reject_from_code(shared.refused.load(Ordering::Acquire)) {
+        return Err(LiveError::Refused(r));
+    }
+    let (recording, periods_recorded) = match monitor.writer {
+        Some(w) => {
+            let path = w.path().to_owned();
+            let counts = w.finish()?;
+            (Some(path), counts.periods)
+        }
+        None => (None, 0),
+    };
     Ok(LiveSummary {
         role: role_name(role),
         timing: TimingSummary::from(&timing),
-        state,
-        reason,
-        engaged_periods: engaged,
-        position_rms_error_seen_m: if engaged == 0 {
+        state: last.0,
+        reason: last.1,
+        sessions: shared.session.load(Ordering::Acquire),
+        transitions: monitor.transitions,
+        engaged_periods: monitor.engaged,
+        position_rms_error_seen_m: if monitor.engaged == 0 {
             0.0
         } else {
-            (err_sq / engaged as f64).sqrt()
+            (monitor.err_sq / monitor.engaged as f64).sqrt()
         },
-        samples_sent: counters.sent.load(Ordering::Relaxed),
-        samples_received: counters.received.load(Ordering::Relaxed),
-        frames_rejected: counters.rejected.load(Ordering::Relaxed),
-        ring_drops: counters.ring_drops.load(Ordering::Relaxed),
+        peak_force_n: monitor.peak_force_n,
+        peak_contact_force_n: monitor.peak_contact_n,
+        rtt_p50_us: (monitor.rtt.count() > 0).then(|| monitor.rtt.quantile_ns(0.5) as f64 / 1e3),
+        samples_sent: shared.sent.load(Ordering::Relaxed),
+        samples_received: shared.received.load(Ordering::Relaxed),
+        frames_rejected: shared.rejected.load(Ordering::Relaxed),
+        ring_drops: shared.ring_drops.load(Ordering::Relaxed),
+        recording,
+        periods_recorded,
+        recorder_overflows: shared.record_overflows.load(Ordering::Relaxed),
     })
 }
 
-fn role_name(role: Role) -> &'static str {
+/// `master` or `slave`.
+pub(crate) fn role_name(role: Role) -> &'static str {
     match role {
         Role::Master => "master",
         Role::Slave => "slave",
     }
 }
 
+/// The wire protocol's name for a control role (the two crates cannot see each other).
+#[must_use]
+pub fn wire_role(role: Role) -> protocol::Role {
+    match role {
+        Role::Master => protocol::Role::Master,
+        Role::Slave => protocol::Role::Slave,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::core::{Compensation, simulated_cores};
+    use crate::core::{Compensation, PassivityConfig, simulated_cores};
+    use crate::handshake::PROTOCOL_VERSION;
     use crate::supervisor::SafetyLimits;
     use control_core::rig::{Instrument, RigConfig, RigEnvironment};
     use protocol::memory::MemoryLink;
 
-    #[test]
-    fn two_live_stations_engage_over_an_in_memory_link() {
-        let (master, slave) = simulated_cores(
+    fn hello(role: Role, digest: u64) -> Hello {
+        Hello {
+            role: wire_role(role),
+            dof: 1,
+            rate_hz: 10_000,
+            alpha: 1.0,
+            beta: 1.0,
+            params_digest: digest,
+            protocol_version: PROTOCOL_VERSION,
+        }
+    }
+
+    fn options(role: Role, digest: u64, seconds: f64, recording: Option<PathBuf>) -> LiveOptions {
+        LiveOptions {
+            realtime: RealtimeConfig::default(),
+            seconds,
+            impairment: "delay=5ms".parse().unwrap(),
+            hello: hello(role, digest),
+            trial: "memory".into(),
+            compensation: "none",
+            recording: recording.map(|path| RecordingTarget {
+                path,
+                metadata: RecordingMetadata::new(),
+            }),
+        }
+    }
+
+    fn cores() -> (
+        StationCore<crate::device::SimulatedMaster>,
+        StationCore<crate::device::SimulatedSlave>,
+    ) {
+        simulated_cores(
             &RigConfig::thesis(Instrument::Forceps, RigEnvironment::Soft),
             Compensation::None,
+            PassivityConfig::default(),
             SafetyLimits::default(),
         )
-        .unwrap();
+        .unwrap()
+    }
+
+    #[test]
+    fn two_live_stations_pair_engage_and_record_every_period() {
+        let (master, slave) = cores();
         let (a, b) = MemoryLink::pair(4096);
-        let options = LiveOptions {
-            realtime: RealtimeConfig::default(),
-            seconds: 0.5,
-            impairment: "delay=5ms".parse().unwrap(),
-        };
-        let slave_options = options.clone();
+        let dir = tempfile::tempdir().unwrap();
+        let slave_options = options(Role::Slave, 7, 0.5, Some(dir.path().join("s.mcap")));
         let slave_run =
             std::thread::spawn(move || run_live(Role::Slave, slave, move || Ok(b), &slave_options));
-        let m = run_live(Role::Master, master, move || Ok(a), &options).unwrap();
+        let m = run_live(
+            Role::Master,
+            master,
+            move || Ok(a),
+            &options(Role::Master, 7, 0.5, None),
+        )
+        .unwrap();
         let s = slave_run.join().unwrap().unwrap();
         for summary in [&m, &s] {
             assert_eq!(summary.timing.periods, 5_000);
-            assert!(summary.samples_sent > 4_900, "{summary:?}");
+            assert_eq!(summary.sessions, 1, "{summary:?}");
+            assert!(
+                summary.samples_sent > 4_500,
+                "sent once paired: {summary:?}"
+            );
             assert!(summary.samples_received > 4_000, "{summary:?}");
             assert!(summary.engaged_periods > 0, "{summary:?}");
+            assert!(
+                summary.transitions >= 2,
+                "idle → aligning → engaged: {summary:?}"
+            );
             assert_eq!(summary.frames_rejected, 0);
+            assert!(
+                summary
+                    .rtt_p50_us
+                    .is_some_and(|r| (10_000.0..12_000.0).contains(&r)),
+                "5 ms each way: {summary:?}"
+            );
         }
         assert_eq!(s.reason, None, "{s:?}");
+        assert_eq!((s.periods_recorded, s.recorder_overflows), (5_000, 0));
+        assert!(s.peak_contact_force_n.is_some());
+        let r = recording::read::read_recording(s.recording.as_ref().unwrap()).unwrap();
+        assert!(r.finished);
+        assert_eq!(r.periods.len(), 5_000);
+        let to: Vec<&str> = r.events.iter().map(|e| e["to"].as_str().unwrap()).collect();
+        assert_eq!(to, ["aligning", "engaged"]);
+        for (i, p) in r.periods.iter().enumerate() {
+            assert_eq!(p["period"], i as u64);
+        }
+    }
+
+    #[test]
+    fn a_slave_refuses_a_master_with_other_parameters_and_both_say_why() {
+        let (master, slave) = cores();
+        let (a, b) = MemoryLink::pair(4096);
+        let slave_options = options(Role::Slave, 1, 0.4, None);
+        let slave_run =
+            std::thread::spawn(move || run_live(Role::Slave, slave, move || Ok(b), &slave_options));
+        let m = run_live(
+            Role::Master,
+            master,
+            move || Ok(a),
+            &options(Role::Master, 2, 0.4, None),
+        );
+        let s = slave_run.join().unwrap().unwrap();
+        match m {
+            Err(LiveError::Refused(RejectReason::ParamsMismatch)) => {}
+            other => panic!("expected a refusal, got {other:?}"),
+        }
+        assert_eq!((s.sessions, s.engaged_periods), (0, 0), "{s:?}");
+        assert_eq!(s.state, SafetyState::Idle);
     }
 }

@@ -65,16 +65,34 @@ pub struct RealtimeConfig {
     /// Pin the control thread to this CPU.
     #[serde(default)]
     pub cpu: Option<usize>,
-    /// Run under `SCHED_FIFO` at this priority (1–99).
-    #[serde(default)]
-    pub fifo_priority: Option<u8>,
+    /// Run the control thread under `SCHED_FIFO` at this priority (1–99; 0: ordinary
+    /// scheduling). Default 80, applied when permitted (root, `CAP_SYS_NICE` or an `rtprio`
+    /// limit); refused, the station warns and runs on. Measured here with both stations on 2
+    /// cores: 0.26–0.37 % missed deadlines and p99 lateness 53–64 µs with it, 2.4–5.8 % and
+    /// > 100 µs without (README, "Live timing").
+    #[serde(default = "default_fifo_priority")]
+    pub fifo_priority: u8,
     /// Lock the process's memory (`mlockall`), so page faults cannot stall the loop.
     #[serde(default)]
     pub lock_memory: bool,
+    /// `SCHED_FIFO` priority of the link thread and of the Zenoh threads it starts (which
+    /// inherit it), below the control thread's (default 40; 0: ordinary scheduling): with the
+    /// control thread under `SCHED_FIFO`, ordinary-priority transport threads were starved
+    /// for tens of milliseconds and tripped the peer's watchdog.
+    #[serde(default = "default_io_fifo_priority")]
+    pub io_fifo_priority: u8,
 }
 
 fn default_rate_hz() -> f64 {
     10_000.0
+}
+
+fn default_fifo_priority() -> u8 {
+    80
+}
+
+fn default_io_fifo_priority() -> u8 {
+    40
 }
 
 impl Default for RealtimeConfig {
@@ -83,8 +101,9 @@ impl Default for RealtimeConfig {
             rate_hz: default_rate_hz(),
             wait: WaitStrategy::default(),
             cpu: None,
-            fifo_priority: None,
+            fifo_priority: default_fifo_priority(),
             lock_memory: false,
+            io_fifo_priority: default_io_fifo_priority(),
         }
     }
 }
@@ -117,29 +136,10 @@ pub fn prepare_current_thread(config: &RealtimeConfig) -> Vec<SettingOutcome> {
             result,
         });
     }
-    if let Some(priority) = config.fifo_priority {
-        use thread_priority::{
-            RealtimeThreadSchedulePolicy, ThreadPriority, ThreadSchedulePolicy,
-            set_thread_priority_and_policy, thread_native_id,
-        };
-        let result = ThreadPriority::Crossplatform(
-            priority
-                .try_into()
-                .unwrap_or_else(|_| 1_u8.try_into().expect("1 is a valid priority")),
-        );
-        let result = set_thread_priority_and_policy(
-            thread_native_id(),
-            result,
-            ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
-        )
-        .map_err(|e| {
-            format!(
-                "SCHED_FIFO {priority}: {e:?} (needs CAP_SYS_NICE or an `rtprio` limit ≥ {priority}, e.g. LimitRTPRIO= in the systemd unit)"
-            )
-        });
+    if config.fifo_priority > 0 {
         out.push(SettingOutcome {
             setting: "sched_fifo",
-            result,
+            result: set_current_thread_fifo(config.fifo_priority),
         });
     }
     if config.lock_memory {
@@ -152,6 +152,33 @@ pub fn prepare_current_thread(config: &RealtimeConfig) -> Vec<SettingOutcome> {
         });
     }
     out
+}
+
+/// Puts the calling thread under `SCHED_FIFO` at `priority` (1–99); threads it starts later
+/// inherit the policy.
+///
+/// # Errors
+/// Why the kernel refused, and what would allow it.
+pub fn set_current_thread_fifo(priority: u8) -> Result<(), String> {
+    use thread_priority::{
+        RealtimeThreadSchedulePolicy, ThreadPriority, ThreadSchedulePolicy,
+        set_thread_priority_and_policy, thread_native_id,
+    };
+    let value = ThreadPriority::Crossplatform(
+        priority
+            .try_into()
+            .map_err(|e| format!("SCHED_FIFO priority {priority}: {e:?}"))?,
+    );
+    set_thread_priority_and_policy(
+        thread_native_id(),
+        value,
+        ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+    )
+    .map_err(|e| {
+        format!(
+            "SCHED_FIFO {priority}: {e:?} (needs CAP_SYS_NICE or an `rtprio` limit ≥ {priority}, e.g. LimitRTPRIO= in the systemd unit)"
+        )
+    })
 }
 
 /// The loop's timing, kept allocation-free.
@@ -178,6 +205,10 @@ pub struct PeriodClock {
     pub now_s: f64,
     /// The period actually measured since the last start (s); the nominal one at first.
     pub measured_period_s: f64,
+    /// `CLOCK_MONOTONIC` at the period's start (ns), comparable across processes on a host.
+    pub monotonic_ns: u64,
+    /// How late the period started against its deadline (ns).
+    pub lateness_ns: u64,
 }
 
 fn monotonic_ns() -> u64 {
@@ -249,6 +280,8 @@ pub fn run_periodic(
             index,
             now_s: (start - t0) as f64 * 1e-9,
             measured_period_s: measured as f64 * 1e-9,
+            monotonic_ns: start,
+            lateness_ns: late,
         });
         let end = monotonic_ns();
         timing.step.record(end - start);

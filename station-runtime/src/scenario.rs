@@ -8,7 +8,7 @@ use control_core::rig::{Instrument, RigConfig, RigEnvironment};
 use protocol::impair::ImpairmentProfile;
 use serde::Deserialize;
 
-use crate::core::Compensation;
+use crate::core::{Compensation, PassivityConfig};
 use crate::sim::VirtualTrial;
 use crate::supervisor::SafetyLimits;
 
@@ -45,6 +45,9 @@ pub struct Scenario {
     /// Safety limits.
     #[serde(default)]
     pub safety: SafetyLimits,
+    /// The TDPA passivity observer (always on) and controller (off unless asked for).
+    #[serde(default)]
+    pub passivity: PassivityConfig,
 }
 
 fn default_seconds() -> f64 {
@@ -125,6 +128,7 @@ impl Scenario {
         Ok(VirtualTrial {
             rig,
             compensation: self.compensation,
+            passivity: self.passivity,
             impairment: self.impairment_profile()?,
             limits: self.safety,
             seconds: self.seconds,

@@ -3,18 +3,7 @@
 //! [`Impaired`] on each receiving side, driven by one [`ManualClock`]. Deterministic for a seed,
 //! and far faster than real time (no sleeping, no threads).
 //!
-//! ## Metrics
-//! Over the analysed window (after `settle_s`, which covers the first arrival and alignment):
-//! - `position_rms_error_m`: RMS of `q_m(t) − α q_s(t)` (true positions, same instant);
-//! - `position_rms_error_aligned_m`: the same with the master shifted by the lag `τ` (0–400 ms,
-//!   1 ms steps) that minimises it, `q_m(t − τ) − α q_s(t)`: what is left once the pure
-//!   transport delay is forgiven; `alignment_delay_s` is that `τ`;
-//! - `motion_amplitude_m`: half the master's peak-to-peak travel;
-//! - `force_rms_error_n`: RMS of `f_m + β f_s` (the stations' estimates, same instant);
-//! - `peak_tip_force_n`: the largest true contact force;
-//! - `stable`: every value finite, neither supervisor faulted, and the aligned tracking error's
-//!   RMS over the last quarter at most twice that over the second quarter plus 1 % of the
-//!   amplitude (a growing oscillation fails it, or trips the position/velocity limits first).
+//! Its metrics are [`crate::metrics`]'s.
 
 use std::time::Instant;
 
@@ -26,12 +15,10 @@ use protocol::memory::MemoryLink;
 use protocol::{Expect, Frame, Heartbeat, Link, Message, Sample, decode_into};
 use serde::Serialize;
 
-use crate::core::{Compensation, StationCore, simulated_cores};
+use crate::core::{Compensation, PassivityConfig, StationCore, simulated_cores};
 use crate::device::Device;
+use crate::metrics::TrackingSeries;
 use crate::supervisor::{FaultReason, SafetyLimits, SafetyState};
-
-/// Largest lag searched for the aligned error (s).
-const MAX_ALIGNMENT_S: f64 = 0.4;
 
 /// A virtual-time trial.
 #[derive(Debug, Clone, PartialEq)]
@@ -40,6 +27,8 @@ pub struct VirtualTrial {
     pub rig: RigConfig,
     /// Delay compensation.
     pub compensation: Compensation,
+    /// The passivity observer and controller.
+    pub passivity: PassivityConfig,
     /// The network, each direction (the seed is varied per direction).
     pub impairment: ImpairmentProfile,
     /// Safety limits of both stations.
@@ -157,7 +146,12 @@ pub fn run(trial: &VirtualTrial) -> Result<TrialMetrics, SimError> {
     }
     let wall = Instant::now();
     let dt = SamplePeriod::THESIS.as_secs();
-    let (master_core, slave_core) = simulated_cores(&trial.rig, trial.compensation, trial.limits)?;
+    let (master_core, slave_core) = simulated_cores(
+        &trial.rig,
+        trial.compensation,
+        trial.passivity,
+        trial.limits,
+    )?;
     let scaling = master_core.scaling();
     let clock = ManualClock::starting_at(0);
     let (a, b) = MemoryLink::pair(64);
@@ -181,7 +175,7 @@ pub fn run(trial: &VirtualTrial) -> Result<TrialMetrics, SimError> {
     slave.core.supervisor().start();
 
     let steps = (trial.seconds / dt).round() as usize;
-    let mut series = Series::with_capacity(steps / 10 + 1);
+    let mut series = TrackingSeries::with_capacity(steps / 10 + 1);
     let mut first_fault_s = None;
     let mut slave_safe_hold_s = 0.0;
     let mut finite = true;
@@ -234,88 +228,4 @@ pub fn run(trial: &VirtualTrial) -> Result<TrialMetrics, SimError> {
         simulated_s: steps as f64 * dt,
         wall_s: wall.elapsed().as_secs_f64(),
     })
-}
-
-/// The 1 kHz record a trial's metrics come from.
-struct Series {
-    q_m: Vec<f64>,
-    q_s: Vec<f64>,
-    force_sum: Vec<f64>,
-    contact: Vec<f64>,
-}
-
-struct SeriesMetrics {
-    raw_rms_m: f64,
-    aligned_rms_m: f64,
-    lag_s: f64,
-    amplitude_m: f64,
-    force_rms_n: f64,
-    peak_contact_n: f64,
-    growth_ok: bool,
-}
-
-fn rms(values: impl Iterator<Item = f64>) -> f64 {
-    let (sum, n) = values.fold((0.0, 0_usize), |(s, n), v| (s + v * v, n + 1));
-    if n == 0 { 0.0 } else { (sum / n as f64).sqrt() }
-}
-
-impl Series {
-    fn with_capacity(n: usize) -> Self {
-        Self {
-            q_m: Vec::with_capacity(n),
-            q_s: Vec::with_capacity(n),
-            force_sum: Vec::with_capacity(n),
-            contact: Vec::with_capacity(n),
-        }
-    }
-
-    fn push(&mut self, q_m: f64, q_s: f64, force_sum: f64, contact: f64) {
-        self.q_m.push(q_m);
-        self.q_s.push(q_s);
-        self.force_sum.push(force_sum);
-        self.contact.push(contact);
-    }
-
-    /// `q_m(i − lag) − α q_s(i)` for i in `range`.
-    fn errors(
-        &self,
-        alpha: f64,
-        lag: usize,
-        range: std::ops::Range<usize>,
-    ) -> impl Iterator<Item = f64> + '_ {
-        range
-            .filter(move |&i| i >= lag)
-            .map(move |i| self.q_m[i - lag] - alpha * self.q_s[i])
-    }
-
-    fn metrics(&self, alpha: f64, step_s: f64) -> SeriesMetrics {
-        let n = self.q_m.len();
-        let max_lag = ((MAX_ALIGNMENT_S / step_s) as usize).min(n / 2);
-        // Compare every lag on the same samples (those at or after the largest lag).
-        let (best_lag, aligned) = (0..=max_lag)
-            .map(|lag| (lag, rms(self.errors(alpha, lag, max_lag..n))))
-            .fold(
-                (0, f64::INFINITY),
-                |best, c| if c.1 < best.1 { c } else { best },
-            );
-        let (lo, hi) = self
-            .q_m
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &q| {
-                (lo.min(q), hi.max(q))
-            });
-        let amplitude = if n == 0 { 0.0 } else { (hi - lo) / 2.0 };
-        let quarter = n / 4;
-        let second = rms(self.errors(alpha, best_lag, quarter..2 * quarter));
-        let last = rms(self.errors(alpha, best_lag, 3 * quarter..n));
-        SeriesMetrics {
-            raw_rms_m: rms(self.errors(alpha, 0, 0..n)),
-            aligned_rms_m: if aligned.is_finite() { aligned } else { 0.0 },
-            lag_s: best_lag as f64 * step_s,
-            amplitude_m: amplitude,
-            force_rms_n: rms(self.force_sum.iter().copied()),
-            peak_contact_n: self.contact.iter().fold(0.0, |p, &c| p.max(c.abs())),
-            growth_ok: last.is_finite() && last <= 2.0 * second + 0.01 * amplitude,
-        }
-    }
 }

@@ -6,16 +6,19 @@
 //! listens on `tcp/127.0.0.1:7448` and connects to the slave. Any Zenoh client that connects
 //! to either sees every station's keys. Other hosts and transports through `--config`.
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use control_core::bilateral::Role;
+use protocol::Hello;
 use protocol::keyexpr::TrialName;
 use protocol::zenoh_link::{ZenohConfig, ZenohLink};
 use serde::Deserialize;
 
 use crate::core::{Compensation, simulated_cores};
-use crate::live::{LiveOptions, LiveSummary, run_live};
+use crate::handshake::params_digest;
+use crate::live::{LiveOptions, LiveSummary, RecordingTarget, role_name, run_live, wire_role};
 use crate::rt::RealtimeConfig;
 use crate::scenario::Scenario;
 
@@ -34,6 +37,38 @@ pub struct StationConfig {
     /// The control thread.
     #[serde(default)]
     pub realtime: RealtimeConfig,
+    /// Where trial recordings go.
+    #[serde(default)]
+    pub recording: RecordingConfig,
+}
+
+/// Where and whether a station records (`[recording]`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordingConfig {
+    /// Record every period of every trial (default on).
+    #[serde(default = "default_true")]
+    pub enabled: bool,
+    /// The directory (created if missing); `recordings` in the working directory by default.
+    #[serde(default = "default_record_dir")]
+    pub dir: PathBuf,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+fn default_record_dir() -> PathBuf {
+    PathBuf::from("recordings")
+}
+
+impl Default for RecordingConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            dir: default_record_dir(),
+        }
+    }
 }
 
 impl StationConfig {
@@ -92,9 +127,18 @@ pub struct StationArgs {
     /// Overrides the scenario's impairment (injected on this station's receiving side).
     #[arg(long)]
     pub impair: Option<String>,
+    /// Overrides the config's recording directory.
+    #[arg(long)]
+    pub record_dir: Option<PathBuf>,
+    /// Records nothing.
+    #[arg(long, conflicts_with = "record_dir")]
+    pub no_record: bool,
     /// Prints the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Logs as JSON lines (structured `tracing` events on stderr); `RUST_LOG` filters.
+    #[arg(long)]
+    pub log_json: bool,
 }
 
 impl StationArgs {
@@ -124,18 +168,127 @@ impl StationArgs {
     }
 }
 
-/// The wire protocol's name for a control role (the two crates cannot see each other).
-fn wire_role(role: Role) -> protocol::Role {
-    match role {
-        Role::Master => protocol::Role::Master,
-        Role::Slave => protocol::Role::Slave,
+/// Starts `tracing` on stderr: human-readable, or JSON lines with `--log-json`; the level
+/// from `RUST_LOG` (default `info`).
+pub fn init_logging(json: bool) {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    use std::io::IsTerminal;
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_ansi(std::io::stderr().is_terminal())
+        .with_writer(std::io::stderr);
+    // A second initialisation (tests running several stations in one process) keeps the first.
+    let _ = if json {
+        builder.json().try_init()
+    } else {
+        builder.try_init()
+    };
+}
+
+/// The parameter digest both stations compare in the handshake: what they must agree on to
+/// run one law (instrument, compensation, passivity settings, the law's scaling and gains as
+/// this build defines them). The environment and the operator's motion belong to one side each.
+fn control_digest(scenario: &Scenario, rig: &control_core::rig::RigConfig) -> u64 {
+    params_digest(&format!(
+        "{:?}|{:?}|{:?}|{:?}",
+        scenario.instrument, scenario.compensation, scenario.passivity, rig.gains
+    ))
+}
+
+/// Wall-clock and monotonic time now (ns), for the recording's clock metadata.
+fn clocks_ns() -> (u128, u64) {
+    let wall = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
+    let mono = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC).map_or(0, |t| {
+        t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
+    });
+    (wall, mono)
+}
+
+/// The recording for this run, if recording: `<dir>/<trial>-<role>-<unix ms>.mcap` with the
+/// resolved scenario, config, impairment, versions and clocks as metadata.
+fn recording_target(
+    role: Role,
+    args: &StationArgs,
+    scenario: &Scenario,
+    config: &StationConfig,
+) -> Result<Option<RecordingTarget>> {
+    if args.no_record || (!config.recording.enabled && args.record_dir.is_none()) {
+        return Ok(None);
     }
+    let dir = args
+        .record_dir
+        .clone()
+        .unwrap_or(config.recording.dir.clone());
+    std::fs::create_dir_all(&dir)
+        .with_context(|| format!("creating the recording directory {}", dir.display()))?;
+    let (wall_ns, mono_ns) = clocks_ns();
+    let path = dir.join(format!(
+        "{}-{}-{}.mcap",
+        args.trial,
+        role_name(role),
+        wall_ns / 1_000_000
+    ));
+    let text = |v: &dyn std::fmt::Debug| format!("{v:#?}");
+    let entries = |pairs: &[(&str, String)]| -> BTreeMap<String, String> {
+        pairs
+            .iter()
+            .map(|(k, v)| ((*k).to_owned(), v.clone()))
+            .collect()
+    };
+    let scenario_file = match &args.scenario {
+        Some(p) => std::fs::read_to_string(p).unwrap_or_default(),
+        None => String::new(),
+    };
+    let metadata = BTreeMap::from([
+        (
+            "trial".to_owned(),
+            entries(&[
+                ("name", args.trial.clone()),
+                ("role", role_name(role).to_owned()),
+                ("scenario_resolved", text(scenario)),
+                ("scenario_file", scenario_file),
+                (
+                    "scenario_path",
+                    args.scenario.as_ref().map(|p| p.display().to_string()).unwrap_or_default(),
+                ),
+            ]),
+        ),
+        ("config".to_owned(), entries(&[("resolved", text(config))])),
+        (
+            "impairment".to_owned(),
+            entries(&[("profile", scenario.impairment.clone())]),
+        ),
+        (
+            "versions".to_owned(),
+            entries(&[
+                ("telehaptic", env!("CARGO_PKG_VERSION").to_owned()),
+                ("recording_schema", "PeriodRecord v1".to_owned()),
+                ("protocol", crate::handshake::PROTOCOL_VERSION.to_string()),
+            ]),
+        ),
+        (
+            "clocks".to_owned(),
+            entries(&[
+                ("unix_ns_at_start", wall_ns.to_string()),
+                ("monotonic_ns_at_start", mono_ns.to_string()),
+                (
+                    "note",
+                    "time_ns in the records is CLOCK_MONOTONIC; unix time = time_ns + unix_ns_at_start - monotonic_ns_at_start".to_owned(),
+                ),
+            ]),
+        ),
+    ]);
+    Ok(Some(RecordingTarget { path, metadata }))
 }
 
 /// Runs this process as the `role` station.
 ///
 /// # Errors
-/// Refused configuration, a Zenoh session that cannot open, or a failed thread.
+/// Refused configuration, a Zenoh session that cannot open, a refused handshake, or a failed
+/// thread.
 pub fn run_station(role: Role, args: &StationArgs) -> Result<LiveSummary> {
     let scenario = args.scenario()?;
     let config = match &args.config {
@@ -147,16 +300,41 @@ pub fn run_station(role: Role, args: &StationArgs) -> Result<LiveSummary> {
     let (master, slave) = simulated_cores(
         &virtual_trial.rig,
         virtual_trial.compensation,
+        virtual_trial.passivity,
         virtual_trial.limits,
     )?;
+    let scaling = master.scaling();
+    let hello = Hello {
+        role: wire_role(role),
+        dof: 1,
+        rate_hz: config.realtime.rate_hz.round() as u32,
+        alpha: scaling.alpha,
+        beta: scaling.beta,
+        params_digest: control_digest(&scenario, &virtual_trial.rig),
+        protocol_version: crate::handshake::PROTOCOL_VERSION,
+    };
+    let recording = recording_target(role, args, &scenario, &config)?;
     let zenoh = config.zenoh_for(role);
     let open = move || {
         ZenohLink::open(&zenoh, &trial, wire_role(role)).map_err(|e| format!("zenoh session: {e}"))
     };
+    tracing::info!(
+        station = role_name(role),
+        trial = %args.trial,
+        compensation = scenario.compensation.name(),
+        impairment = %scenario.impairment,
+        seconds = scenario.seconds,
+        recording = ?recording.as_ref().map(|r| r.path.display().to_string()),
+        "starting"
+    );
     let options = LiveOptions {
         realtime: config.realtime,
         seconds: scenario.seconds,
         impairment: virtual_trial.impairment,
+        hello,
+        trial: args.trial.clone(),
+        compensation: scenario.compensation.name(),
+        recording,
     };
     let summary = match role {
         Role::Master => run_live(role, master, open, &options)?,
@@ -201,9 +379,92 @@ pub fn print_summary(summary: &LiveSummary, json: bool) -> Result<()> {
         summary.samples_sent, summary.samples_received, summary.frames_rejected, summary.ring_drops
     );
     println!(
-        "  engaged              {} periods, position error as seen {:.2} µm RMS",
+        "  engaged              {} periods, position error as seen {:.2} µm RMS, peak force estimate {:.3} N{}",
         summary.engaged_periods,
-        summary.position_rms_error_seen_m * 1e6
+        summary.position_rms_error_seen_m * 1e6,
+        summary.peak_force_n,
+        summary
+            .peak_contact_force_n
+            .map(|f| format!(", peak true tip force {f:.3} N"))
+            .unwrap_or_default()
     );
+    println!(
+        "  sessions             {} handshake(s), {} safety transitions, RTT p50 {}",
+        summary.sessions,
+        summary.transitions,
+        summary
+            .rtt_p50_us
+            .map_or("n/a".to_owned(), |r| format!("{:.1} ms", r / 1e3))
+    );
+    match &summary.recording {
+        Some(path) => println!(
+            "  recording            {} ({} periods, {} overflows)",
+            path.display(),
+            summary.periods_recorded,
+            summary.recorder_overflows
+        ),
+        None => println!("  recording            off"),
+    }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn deploy(dir: &str) -> Vec<std::path::PathBuf> {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../deploy")
+            .join(dir);
+        let mut files: Vec<_> = std::fs::read_dir(&root)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+            .collect();
+        files.sort();
+        files
+    }
+
+    #[test]
+    fn every_shipped_scenario_and_station_config_loads() {
+        let scenarios = deploy("scenarios");
+        assert!(scenarios.len() >= 6, "{scenarios:?}");
+        for path in scenarios {
+            let s =
+                Scenario::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            s.virtual_trial()
+                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        }
+        let configs = deploy("configs");
+        assert_eq!(configs.len(), 2, "{configs:?}");
+        for path in configs {
+            let c = StationConfig::from_file(&path).unwrap_or_else(|e| panic!("{e:#}"));
+            let role = if path.ends_with("master.toml") {
+                Role::Master
+            } else {
+                Role::Slave
+            };
+            // The shipped configs spell out the built-in defaults.
+            assert_eq!(c.zenoh_for(role), default_zenoh(role), "{}", path.display());
+            assert_eq!(c.realtime, RealtimeConfig::default(), "{}", path.display());
+            assert_eq!(
+                c.recording,
+                RecordingConfig::default(),
+                "{}",
+                path.display()
+            );
+        }
+    }
+
+    #[test]
+    fn a_bad_station_config_names_the_field() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.toml");
+        std::fs::write(&path, "[recording]\ndirectory = \"x\"\n").unwrap();
+        let e = format!("{:#}", StationConfig::from_file(&path).unwrap_err());
+        assert!(e.contains("unknown field `directory`"), "{e}");
+        std::fs::write(&path, "[realtime]\nrate_hz = \"fast\"\n").unwrap();
+        let e = format!("{:#}", StationConfig::from_file(&path).unwrap_err());
+        assert!(e.contains("rate_hz"), "{e}");
+    }
 }

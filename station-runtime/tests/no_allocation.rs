@@ -4,7 +4,7 @@
 use alloc_counter::allocations;
 use control_core::SamplePeriod;
 use control_core::rig::{Instrument, RigConfig, RigEnvironment};
-use station_runtime::core::{Compensation, simulated_cores};
+use station_runtime::core::{Compensation, PassivityConfig, simulated_cores};
 use station_runtime::supervisor::SafetyLimits;
 
 #[global_allocator]
@@ -26,6 +26,10 @@ fn the_station_period_does_not_allocate() {
         let (mut master, mut slave) = simulated_cores(
             &RigConfig::thesis(Instrument::Forceps, RigEnvironment::Soft),
             compensation,
+            PassivityConfig {
+                controller: true,
+                ..PassivityConfig::default()
+            },
             SafetyLimits::default(),
         )
         .unwrap();

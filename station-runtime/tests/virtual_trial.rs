@@ -1,7 +1,7 @@
 //! Whole trials in virtual time: the stations' own cores over the in-memory impaired link.
 
 use control_core::rig::{Instrument, RigConfig, RigEnvironment, run_rig};
-use station_runtime::core::Compensation;
+use station_runtime::core::{Compensation, PassivityConfig};
 use station_runtime::sim::{TrialMetrics, VirtualTrial, run};
 use station_runtime::supervisor::{SafetyLimits, SafetyState};
 
@@ -11,6 +11,7 @@ fn trial(environment: RigEnvironment, impairment: &str, seconds: f64, seed: u64)
     VirtualTrial {
         rig,
         compensation: Compensation::None,
+        passivity: PassivityConfig::default(),
         impairment: if impairment.is_empty() {
             Default::default()
         } else {

@@ -1,77 +1,80 @@
-//! A live trial between two real station processes over Zenoh on loopback (own ports, so it
-//! does not collide with stations a person is running on the defaults).
+//! Live trials between real station processes over Zenoh on loopback (own ports, so they do
+//! not collide with stations a person is running on the defaults): a nominal trial with its
+//! recordings and status, a refused handshake, a killed and restarted master, and a cut link.
+//!
+//! The tests run one at a time: two 10 kHz stations already fill this machine's two cores.
 
-use std::process::{Command, Stdio};
+use std::process::{Child, Output};
+use std::sync::Mutex;
+use std::time::Duration;
 
-use telehaptic_tests::{free_port, workspace_binary};
+use protocol::status::StationStatus;
+use recording::read::{Recording, read_recording};
+use telehaptic_tests::{
+    StationPair, monotonic_ns, python_dir, python_read_recording, recordings, summary,
+};
 
-fn station_config(
-    dir: &std::path::Path,
-    name: &str,
-    listen: u16,
-    connect: Option<u16>,
-) -> std::path::PathBuf {
-    let connect = connect
-        .map(|p| format!("connect = [\"tcp/127.0.0.1:{p}\"]\n"))
-        .unwrap_or_default();
-    let path = dir.join(format!("{name}.toml"));
-    std::fs::write(
-        &path,
-        format!("[zenoh]\nlisten = [\"tcp/127.0.0.1:{listen}\"]\n{connect}"),
-    )
-    .expect("write config");
-    path
+static ONE_TRIAL_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    ONE_TRIAL_AT_A_TIME
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+fn wait(child: Child) -> Output {
+    child.wait_with_output().expect("station output")
+}
+
+fn number(o: &recording::read::JsonObject, key: &str) -> Option<f64> {
+    o.get(key).and_then(serde_json::Value::as_f64)
+}
+
+/// The largest change of the simulated slave's true position between consecutive periods (m).
+fn largest_step_m(r: &Recording) -> f64 {
+    r.periods
+        .windows(2)
+        .filter_map(|w| {
+            Some((number(&w[1], "true_position_m")? - number(&w[0], "true_position_m")?).abs())
+        })
+        .fold(0.0, f64::max)
+}
+
+/// The slave's safety transitions as `(to, reason)`.
+fn transitions(r: &Recording) -> Vec<(String, Option<String>)> {
+    r.events
+        .iter()
+        .map(|e| {
+            (
+                e["to"].as_str().unwrap_or_default().to_owned(),
+                e["reason"].as_str().map(str::to_owned),
+            )
+        })
+        .collect()
 }
 
 #[test]
-fn master_and_slave_processes_engage_and_exchange_samples_over_zenoh() {
-    let master_bin = workspace_binary("master-station", "master-station");
-    let slave_bin = workspace_binary("slave-station", "slave-station");
-    let dir = std::env::temp_dir().join(format!("telehaptic-live-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let (slave_port, master_port) = (free_port(), free_port());
-    let slave_cfg = station_config(&dir, "slave", slave_port, None);
-    let master_cfg = station_config(&dir, "master", master_port, Some(slave_port));
-    let trial = format!("live-test-{}", std::process::id());
-    let common = |bin: &std::path::Path, cfg: &std::path::Path, seconds: &str| {
-        let mut c = Command::new(bin);
-        c.args([
-            "--trial",
-            &trial,
-            "--seconds",
-            seconds,
-            "--json",
-            "--impair",
-            "delay=5ms",
-            "--config",
-        ])
-        .arg(cfg)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped());
-        c
-    };
+fn master_and_slave_processes_pair_engage_record_and_publish_status() {
+    let _serial = serial();
+    let pair = StationPair::new("live-nominal");
     // The slave starts first and runs a little longer, so the master never sees it leave.
-    let slave = common(&slave_bin, &slave_cfg, "4")
+    let slave = pair
+        .slave(&["--seconds", "4", "--impair", "delay=5ms"])
         .spawn()
         .expect("slave-station");
-    let master = common(&master_bin, &master_cfg, "3")
+    let master = pair
+        .master(&["--seconds", "3", "--impair", "delay=5ms"])
         .spawn()
         .expect("master-station");
-    let (m, s) = (
-        master.wait_with_output().unwrap(),
-        slave.wait_with_output().unwrap(),
-    );
-    for (name, out) in [("master", &m), ("slave", &s)] {
-        assert!(
-            out.status.success(),
-            "{name} failed: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
-    let parse = |out: &std::process::Output| -> serde_json::Value {
-        serde_json::from_slice(&out.stdout).expect("a JSON summary")
-    };
-    let (m, s) = (parse(&m), parse(&s));
+    // Any Zenoh client sees the stations' status (here the Python client of the protocol test).
+    let status = std::process::Command::new("python3")
+        .arg(python_dir().join("status_subscriber.py"))
+        .arg(&pair.slave_endpoint)
+        .arg("10")
+        .output()
+        .expect("python3 with eclipse-zenoh");
+    let (m, s) = (wait(master), wait(slave));
+    let (m, s) = (summary("master", &m), summary("slave", &s));
     for (name, v) in [("master", &m), ("slave", &s)] {
         assert!(
             v["engaged_periods"].as_u64().unwrap() > 1_000,
@@ -82,9 +85,275 @@ fn master_and_slave_processes_engage_and_exchange_samples_over_zenoh() {
             "{name}: {v}"
         );
         assert_eq!(v["frames_rejected"].as_u64(), Some(0), "{name}: {v}");
+        assert_eq!(v["sessions"].as_u64(), Some(1), "{name}: {v}");
         assert_ne!(v["state"].as_str(), Some("faulted"), "{name}: {v}");
+        assert_eq!(v["recorder_overflows"].as_u64(), Some(0), "{name}: {v}");
+        let rtt_ms = v["rtt_p50_us"].as_f64().unwrap() / 1e3;
+        assert!(
+            (10.0..20.0).contains(&rtt_ms),
+            "{name}: 5 ms each way, RTT {rtt_ms} ms"
+        );
     }
     assert_eq!(m["timing"]["periods"].as_u64(), Some(30_000));
     assert_eq!(s["timing"]["periods"].as_u64(), Some(40_000));
-    let _ = std::fs::remove_dir_all(&dir);
+    // Every period of both stations is in their recordings.
+    for (name, v) in [("master", &m), ("slave", &s)] {
+        let files = recordings(&pair.dir, name);
+        assert_eq!(files.len(), 1, "{name}: {files:?}");
+        let py = python_read_recording(&files[0]);
+        assert_eq!(py["finished"], true, "{name}: {py}");
+        assert_eq!(py["periods"], v["timing"]["periods"], "{name}: {py}");
+        assert_eq!(py["contiguous"], true, "{name}: {py}");
+        assert_eq!(py["schema_encoding"], "jsonschema");
+        for group in ["trial", "config", "impairment", "versions", "clocks"] {
+            assert!(
+                py["metadata"][group].is_array(),
+                "{name}: no {group} metadata: {py}"
+            );
+        }
+    }
+    assert!(
+        status.status.success(),
+        "no status from the slave: {}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    let line: serde_json::Value = serde_json::from_slice(&status.stdout).expect("one JSON line");
+    let st = StationStatus::from_json(&line["status"].to_string()).expect("a status document");
+    assert_eq!(st.trial, pair.trial);
+    assert!(st.timing.rate_hz > 9_000.0, "{st:?}");
+    assert!(st.recorder.is_some(), "{st:?}");
+}
+
+#[test]
+fn a_slave_refuses_a_master_running_another_law_and_both_say_why() {
+    let _serial = serial();
+    let pair = StationPair::new("live-refused");
+    let slave = pair
+        .slave(&["--seconds", "3", "--no-record"])
+        .spawn()
+        .expect("slave-station");
+    let master = pair
+        .master(&["--seconds", "2", "--no-record", "--compensation", "cdob"])
+        .spawn()
+        .expect("master-station");
+    let (m, s) = (wait(master), wait(slave));
+    assert!(!m.status.success(), "the master must fail");
+    let m_err = String::from_utf8_lossy(&m.stderr);
+    assert!(
+        m_err.contains("refused") && m_err.contains("control parameters"),
+        "{m_err}"
+    );
+    let s_log = String::from_utf8_lossy(&s.stderr);
+    assert!(s_log.contains("refused the peer's hello"), "{s_log}");
+    let s = summary("slave", &s);
+    assert_eq!(
+        (s["sessions"].as_u64(), s["engaged_periods"].as_u64()),
+        (Some(0), Some(0)),
+        "{s}"
+    );
+}
+
+#[test]
+fn a_killed_master_leaves_a_readable_recording_and_a_restarted_one_rejoins_without_a_jump() {
+    let _serial = serial();
+    let pair = StationPair::new("live-rejoin");
+    let slave = pair
+        .slave(&["--seconds", "9", "--impair", "delay=5ms"])
+        .spawn()
+        .expect("slave-station");
+    let mut first = pair
+        .master(&["--seconds", "30", "--impair", "delay=5ms"])
+        .spawn()
+        .expect("master-station");
+    std::thread::sleep(Duration::from_secs(3));
+    let killed_ns = monotonic_ns();
+    first.kill().expect("kill -9 the master");
+    let _ = first.wait();
+    let files = recordings(&pair.dir, "master");
+    assert_eq!(files.len(), 1, "{files:?}");
+    let py = python_read_recording(&files[0]);
+    assert_eq!(py["finished"], false, "killed: no footer: {py}");
+    assert_eq!(
+        py["contiguous"], true,
+        "every period up to the last flush: {py}"
+    );
+    assert!(py["periods"].as_u64().unwrap() > 10_000, "{py}");
+    let unflushed_ms = (killed_ns - py["last_time_ns"].as_u64().unwrap()) as f64 / 1e6;
+    assert!(
+        unflushed_ms <= 150.0,
+        "flushed at least every 100 ms: the last record is {unflushed_ms:.1} ms before the kill"
+    );
+    // A new master process pairs again; the slave holds, re-aligns and engages.
+    std::thread::sleep(Duration::from_millis(500));
+    let second = pair
+        .master(&["--seconds", "4", "--impair", "delay=5ms"])
+        .spawn()
+        .expect("master-station again");
+    let (m, s) = (wait(second), wait(slave));
+    let (m, s) = (summary("master", &m), summary("slave", &s));
+    assert_eq!(s["sessions"].as_u64(), Some(2), "{s}");
+    assert!(m["engaged_periods"].as_u64().unwrap() > 10_000, "{m}");
+    let r = read_recording(&recordings(&pair.dir, "slave")[0]).unwrap();
+    let t = transitions(&r);
+    let hold = t
+        .iter()
+        .position(|(to, reason)| to == "safe_hold" && reason.as_deref() == Some("watchdog_expired"))
+        .unwrap_or_else(|| panic!("the slave held when the master died: {t:?}"));
+    assert_eq!(t[hold + 1].0, "aligning", "{t:?}");
+    assert_eq!(t[hold + 2].0, "engaged", "{t:?}");
+    assert!(!t.iter().any(|(to, _)| to == "faulted"), "{t:?}");
+    let step = largest_step_m(&r);
+    assert!(
+        step < 10e-6,
+        "the slave never jumps: largest step {:.2} µm/period",
+        step * 1e6
+    );
+}
+
+#[test]
+fn cutting_the_link_holds_the_slave_within_the_watchdog_and_reconnecting_resumes_smoothly() {
+    let _serial = serial();
+    let pair = StationPair::new("live-cut");
+    // Both receive sides lose everything from 2 s to 2.3 s after their first arrival.
+    let profile = "delay=5ms,outage=2s+300ms";
+    let slave = pair
+        .slave(&["--seconds", "5", "--impair", profile])
+        .spawn()
+        .expect("slave-station");
+    let master = pair
+        .master(&["--seconds", "4.5", "--impair", profile])
+        .spawn()
+        .expect("master-station");
+    let (_m, s) = (
+        summary("master", &wait(master)),
+        summary("slave", &wait(slave)),
+    );
+    let r = read_recording(&recordings(&pair.dir, "slave")[0]).unwrap();
+    // Every entry into SafeHold (the outage's, and any stall of the loaded machine's) comes
+    // within the watchdog plus one period of the last arrival.
+    let entries: Vec<usize> = (1..r.periods.len())
+        .filter(|&i| {
+            r.periods[i]["state"] == "safe_hold" && r.periods[i - 1]["state"] != "safe_hold"
+        })
+        .collect();
+    assert!(!entries.is_empty(), "no SafeHold: {s}");
+    for &i in &entries {
+        let p = &r.periods[i];
+        assert_eq!(p["reason"], "watchdog_expired");
+        let age_s = number(p, "remote_age_s").unwrap();
+        let late_s = number(p, "lateness_ns").unwrap() * 1e-9;
+        assert!(
+            age_s > 0.020 && age_s <= 0.020 + 1e-4 + late_s + 1e-6,
+            "SafeHold {:.3} ms after the last arrival (watchdog 20 ms + 1 period, that period {:.3} ms late)",
+            age_s * 1e3,
+            late_s * 1e3
+        );
+    }
+    let peak_n = r
+        .periods
+        .iter()
+        .filter_map(|p| number(p, "contact_force_n"))
+        .fold(0.0, |m: f64, f| m.max(f.abs()));
+    assert!(peak_n <= 1.5, "tip force {peak_n} N over the 1.5 N limit");
+    // The outage is the longest hold that ended (300 ms; the last one, after the master
+    // finished, does not); after it the slave re-aligns and engages.
+    let held_periods = |&i: &usize| {
+        r.periods[i..]
+            .iter()
+            .take_while(|p| p["state"] == "safe_hold")
+            .count()
+    };
+    let outage = *entries
+        .iter()
+        .filter(|&&i| i + held_periods(&i) < r.periods.len())
+        .max_by_key(|i| held_periods(i))
+        .unwrap();
+    assert!(
+        held_periods(&outage) > 2_000,
+        "the 300 ms outage: {} periods",
+        held_periods(&outage)
+    );
+    let after: Vec<&str> = r.periods[outage..]
+        .iter()
+        .map(|p| p["state"].as_str().unwrap())
+        .skip_while(|s| *s == "safe_hold")
+        .collect();
+    assert_eq!(after.first(), Some(&"aligning"));
+    assert!(after.contains(&"engaged"), "engaged again after the outage");
+    let step = largest_step_m(&r);
+    assert!(
+        step < 10e-6,
+        "no jump on reconnecting: largest step {:.2} µm/period",
+        step * 1e6
+    );
+}
+
+#[test]
+fn a_live_trial_and_its_virtual_time_twin_agree_on_tracking() {
+    let _serial = serial();
+    let pair = StationPair::new("live-twin");
+    let scenario = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../deploy/scenarios/forceps-soft.toml");
+    let scenario_arg = scenario.to_str().unwrap();
+    // No impairment: the live link's own latency is what the twin models.
+    let common = ["--scenario", scenario_arg, "--impair", ""];
+    let slave = pair
+        .slave(&[&common[..], &["--seconds", "6"]].concat())
+        .spawn()
+        .expect("slave-station");
+    let master = pair
+        .master(&[&common[..], &["--seconds", "5"]].concat())
+        .spawn()
+        .expect("master-station");
+    let (m, _s) = (
+        summary("master", &wait(master)),
+        summary("slave", &wait(slave)),
+    );
+    let (rm, rs) = (
+        read_recording(&recordings(&pair.dir, "master")[0]).unwrap(),
+        read_recording(&recordings(&pair.dir, "slave")[0]).unwrap(),
+    );
+    // The twin: the same scenario in virtual time over a link with the live one-way latency.
+    let one_way_ms = m["rtt_p50_us"].as_f64().unwrap() / 2e3;
+    let mut s = station_runtime::scenario::Scenario::from_file(&scenario).unwrap();
+    s.impairment = format!("delay={one_way_ms:.3}ms");
+    s.seconds = 5.0;
+    let trial = s.virtual_trial().unwrap();
+    let twin = station_runtime::sim::run(&trial).unwrap();
+    let scaling = station_runtime::core::simulated_cores(
+        &trial.rig,
+        trial.compensation,
+        trial.passivity,
+        trial.limits,
+    )
+    .unwrap()
+    .0
+    .scaling();
+    let live =
+        station_runtime::metrics::from_recordings(&rm, &rs, scaling.alpha, scaling.beta, 1.0)
+            .unwrap();
+    let tolerance = (0.1 * twin.position_rms_error_aligned_m).max(0.01 * twin.motion_amplitude_m);
+    assert!(
+        (live.aligned_rms_m - twin.position_rms_error_aligned_m).abs() <= tolerance,
+        "aligned RMS error: live {:.2} µm, virtual {:.2} µm (tolerance {:.2} µm; one way {one_way_ms:.3} ms)",
+        live.aligned_rms_m * 1e6,
+        twin.position_rms_error_aligned_m * 1e6,
+        tolerance * 1e6
+    );
+    assert!(
+        (live.amplitude_m - twin.motion_amplitude_m).abs() <= 0.01 * twin.motion_amplitude_m,
+        "amplitude: live {} vs virtual {}",
+        live.amplitude_m,
+        twin.motion_amplitude_m
+    );
+    let speed = twin.simulated_s / twin.wall_s;
+    assert!(
+        speed >= 20.0,
+        "virtual time ran only {speed:.1}× faster than real time"
+    );
+    println!(
+        "live {:.2} µm vs virtual {:.2} µm aligned RMS; virtual {speed:.0}× real time",
+        live.aligned_rms_m * 1e6,
+        twin.position_rms_error_aligned_m * 1e6
+    );
 }

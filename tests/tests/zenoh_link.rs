@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use protocol::keyexpr::TrialName;
 use protocol::message::{ControlCommand, ControlMessage, Expect, Message, Role, Sample, decode};
-use protocol::status::{STATUS_SCHEMA, StationStatus};
+use protocol::status::StationStatus;
 use protocol::zenoh_link::{ZenohConfig, ZenohLink};
 use protocol::{Frame, Link};
 use telehaptic_tests::{free_port, python_dir};
@@ -113,7 +113,7 @@ fn stations_exchange_samples_and_control_over_zenoh() {
 fn a_python_client_reads_the_json_status() {
     let trial = TrialName::new("python-status").unwrap();
     let port = free_port();
-    let station = ZenohLink::open(
+    let mut station = ZenohLink::open(
         &ZenohConfig {
             listen: vec![format!("tcp/127.0.0.1:{port}")],
             ..ZenohConfig::default()
@@ -133,22 +133,12 @@ fn a_python_client_reads_the_json_status() {
             "python3 with eclipse-zenoh (pip install eclipse-zenoh==1.10.2; .ci/run installs it)",
         );
     let status = StationStatus {
-        schema: STATUS_SCHEMA,
         trial: trial.to_string(),
-        role: Role::Slave,
-        state: "engaged".into(),
-        fault: None,
-        time_ns: 123,
-        loop_rate_hz: 9999.5,
-        overruns: 2,
-        rtt_us: Some(312.0),
-        clock_offset_us: Some(-1.5),
-        samples_lost: 0,
-        impairment: Some("delay=20ms,loss=1%".parse().unwrap()),
+        ..StationStatus::example()
     };
     let deadline = Instant::now() + Duration::from_secs(40);
     let exit = loop {
-        station.publish_status(&status).unwrap();
+        assert!(station.publish_status(&status).unwrap());
         if let Some(exit) = child.try_wait().unwrap() {
             break exit;
         }

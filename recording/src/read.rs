@@ -1,0 +1,140 @@
+//! Reading a recording back, including one a killed station left without its summary and
+//! footer: the messages of every chunk closed before the kill are read, and the result says
+//! the file was not finished.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::Path;
+
+use mcap::read::Options;
+
+use crate::RecordingError;
+use crate::record::{EVENTS_TOPIC, PERIOD_FIELDS, STATE_TOPIC};
+use crate::writer::RecordingMetadata;
+
+/// A JSON message's fields.
+pub type JsonObject = serde_json::Map<String, serde_json::Value>;
+
+/// A recording's content.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Recording {
+    /// The metadata records, by name.
+    pub metadata: RecordingMetadata,
+    /// The state channel's messages, in file order.
+    pub periods: Vec<JsonObject>,
+    /// The events channel's messages.
+    pub events: Vec<JsonObject>,
+    /// Whether the file has its footer (the station finished it).
+    pub finished: bool,
+    /// Why reading stopped early, for an unfinished file.
+    pub truncated: Option<String>,
+}
+
+/// Reads `path`.
+///
+/// # Errors
+/// The file cannot be read, is not MCAP, or holds a message that is not JSON.
+pub fn read_recording(path: &Path) -> Result<Recording, RecordingError> {
+    let bytes = std::fs::read(path).map_err(|e| RecordingError::Io(path.to_owned(), e))?;
+    read_recording_bytes(&bytes).map_err(|why| RecordingError::Malformed(path.to_owned(), why))
+}
+
+/// Every MCAP file's first eight bytes.
+const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+
+fn read_recording_bytes(bytes: &[u8]) -> Result<Recording, String> {
+    if !bytes.starts_with(MAGIC) {
+        return Err("not an MCAP file (no MCAP magic at the start)".into());
+    }
+    let mut recording = Recording {
+        finished: mcap::read::footer(bytes).is_ok(),
+        ..Recording::default()
+    };
+    let stream = mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into())
+        .map_err(|e| format!("not an MCAP file: {e}"))?;
+    for message in stream {
+        let message = match message {
+            Ok(m) => m,
+            Err(e) if !recording.finished => {
+                recording.truncated = Some(e.to_string());
+                break;
+            }
+            Err(e) => return Err(e.to_string()),
+        };
+        let object: JsonObject = serde_json::from_slice(&message.data)
+            .map_err(|e| format!("message on {} is not JSON: {e}", message.channel.topic))?;
+        match message.channel.topic.as_str() {
+            STATE_TOPIC => recording.periods.push(object),
+            EVENTS_TOPIC => recording.events.push(object),
+            _ => {}
+        }
+    }
+    for record in mcap::read::LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())
+        .map_err(|e| e.to_string())?
+    {
+        match record {
+            Ok(mcap::records::Record::Metadata(m)) => {
+                recording.metadata.insert(m.name, m.metadata);
+            }
+            Ok(_) => {}
+            Err(_) => break,
+        }
+    }
+    Ok(recording)
+}
+
+/// Writes the state channel as CSV: one row per period, the columns of
+/// [`PERIOD_FIELDS`](crate::record::PERIOD_FIELDS) in order, empty cells for nulls.
+///
+/// # Errors
+/// A write failure.
+pub fn write_periods_csv(recording: &Recording, out: impl Write) -> Result<(), csv::Error> {
+    let mut w = csv::Writer::from_writer(out);
+    w.write_record(PERIOD_FIELDS.iter().map(|(name, _)| *name))?;
+    for row in &recording.periods {
+        w.write_record(PERIOD_FIELDS.iter().map(|(name, _)| match row.get(*name) {
+            None | Some(serde_json::Value::Null) => String::new(),
+            Some(serde_json::Value::String(s)) => s.clone(),
+            Some(v) => v.to_string(),
+        }))?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
+/// A short human summary of a recording.
+#[must_use]
+pub fn describe(recording: &Recording) -> String {
+    let span_s = match (recording.periods.first(), recording.periods.last()) {
+        (Some(a), Some(b)) => {
+            let t = |o: &JsonObject| o.get("time_ns").and_then(serde_json::Value::as_u64);
+            match (t(a), t(b)) {
+                (Some(a), Some(b)) => (b.saturating_sub(a)) as f64 * 1e-9,
+                _ => 0.0,
+            }
+        }
+        _ => 0.0,
+    };
+    let mut text = format!(
+        "{} periods over {span_s:.3} s, {} safety transitions, {}\n",
+        recording.periods.len(),
+        recording.events.len(),
+        if recording.finished {
+            "finished".to_owned()
+        } else {
+            format!(
+                "NOT finished (read up to the last flush: {})",
+                recording.truncated.as_deref().unwrap_or("end of file")
+            )
+        }
+    );
+    let groups: BTreeMap<_, _> = recording.metadata.iter().collect();
+    for (name, entries) in groups {
+        text.push_str(&format!("[{name}]\n"));
+        for (k, v) in entries {
+            let v = v.lines().next().unwrap_or_default();
+            text.push_str(&format!("  {k} = {v}\n"));
+        }
+    }
+    text
+}

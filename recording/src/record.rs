@@ -1,0 +1,246 @@
+//! What a recording holds: one [`PeriodRecord`] per control period on the state channel and a
+//! [`TransitionEvent`] per safety-state change on the events channel, both JSON with a JSON
+//! Schema, so Foxglove plots every field directly and any JSON reader can use the file.
+//!
+//! The field table [`PERIOD_FIELDS`] is the single source of the schema, of the CSV columns and
+//! of their order; a test checks that the serialised record has exactly these keys.
+
+use serde::Serialize;
+
+/// Topic of the per-period state channel.
+pub const STATE_TOPIC: &str = "/state";
+/// Topic of the safety-transition channel.
+pub const EVENTS_TOPIC: &str = "/events";
+
+/// One control period of one station, as its control thread saw it (1-DoF, SI units).
+///
+/// `Copy` and fixed-size: the control thread pushes it through a lock-free ring without
+/// allocating.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PeriodRecord {
+    /// `CLOCK_MONOTONIC` at the period's start (ns): one clock for every process on a host, so
+    /// master and slave recordings made on one machine line up.
+    pub time_ns: u64,
+    /// Period index since the loop started.
+    pub period: u64,
+    /// How late the period started against its deadline (ns).
+    pub lateness_ns: u64,
+    /// Safety state after this period's check.
+    pub state: &'static str,
+    /// Latched reason, if any.
+    pub reason: Option<&'static str>,
+    /// Sensed position (m).
+    pub position_m: f64,
+    /// DOB velocity estimate (m/s).
+    pub velocity_m_s: f64,
+    /// Reaction-force estimate (N).
+    pub force_n: f64,
+    /// Sequence number of the newest remote sample, if one arrived yet.
+    pub remote_seq: Option<u32>,
+    /// Time since that sample arrived (s).
+    pub remote_age_s: Option<f64>,
+    /// The remote position as received (m), before any compensation.
+    pub received_position_m: Option<f64>,
+    /// The remote position the law used (m): compensated when a compensator runs.
+    pub remote_position_m: f64,
+    /// The remote velocity the law used (m/s).
+    pub remote_velocity_m_s: f64,
+    /// The remote force the law used (N).
+    pub remote_force_n: f64,
+    /// The acceleration reference this station's device was driven with (m/s²).
+    pub acceleration_ref_m_s2: f64,
+    /// The current written to the device (A).
+    pub current_a: f64,
+    /// Round trip to the peer from the newest echo (s).
+    pub rtt_s: Option<f64>,
+    /// The CDOB's round trip in periods, at a master running it.
+    pub cdob_round_trip_ticks: Option<u32>,
+    /// Energy that entered the channel at this port minus what left it at the peer's (J): the
+    /// time-domain passivity observer; negative means the channel generated energy.
+    pub passivity_observer_j: f64,
+    /// Damping the passivity controller added this period (N·s/m), zero when off.
+    pub passivity_damping_n_s_m: f64,
+    /// A simulated device's true position (m); absent on hardware.
+    pub true_position_m: Option<f64>,
+    /// A simulated slave's true tip (contact) force (N); absent otherwise.
+    pub contact_force_n: Option<f64>,
+}
+
+/// A JSON Schema type of a record field.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FieldType {
+    /// Always a number.
+    Number,
+    /// A number or null.
+    OptionalNumber,
+    /// Always a string.
+    Text,
+    /// A string or null.
+    OptionalText,
+}
+
+impl FieldType {
+    fn json_schema(self) -> &'static str {
+        match self {
+            Self::Number => r#"{"type":"number"}"#,
+            Self::OptionalNumber => r#"{"type":["number","null"]}"#,
+            Self::Text => r#"{"type":"string"}"#,
+            Self::OptionalText => r#"{"type":["string","null"]}"#,
+        }
+    }
+}
+
+/// Every [`PeriodRecord`] field in declaration order, with its type.
+pub const PERIOD_FIELDS: &[(&str, FieldType)] = &[
+    ("time_ns", FieldType::Number),
+    ("period", FieldType::Number),
+    ("lateness_ns", FieldType::Number),
+    ("state", FieldType::Text),
+    ("reason", FieldType::OptionalText),
+    ("position_m", FieldType::Number),
+    ("velocity_m_s", FieldType::Number),
+    ("force_n", FieldType::Number),
+    ("remote_seq", FieldType::OptionalNumber),
+    ("remote_age_s", FieldType::OptionalNumber),
+    ("received_position_m", FieldType::OptionalNumber),
+    ("remote_position_m", FieldType::Number),
+    ("remote_velocity_m_s", FieldType::Number),
+    ("remote_force_n", FieldType::Number),
+    ("acceleration_ref_m_s2", FieldType::Number),
+    ("current_a", FieldType::Number),
+    ("rtt_s", FieldType::OptionalNumber),
+    ("cdob_round_trip_ticks", FieldType::OptionalNumber),
+    ("passivity_observer_j", FieldType::Number),
+    ("passivity_damping_n_s_m", FieldType::Number),
+    ("true_position_m", FieldType::OptionalNumber),
+    ("contact_force_n", FieldType::OptionalNumber),
+];
+
+/// A safety-state change.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TransitionEvent {
+    /// `CLOCK_MONOTONIC` when it happened (ns).
+    pub time_ns: u64,
+    /// The period it happened in.
+    pub period: u64,
+    /// State before.
+    pub from: &'static str,
+    /// State after.
+    pub to: &'static str,
+    /// The latched reason after, if any.
+    pub reason: Option<&'static str>,
+}
+
+/// Every [`TransitionEvent`] field.
+pub const EVENT_FIELDS: &[(&str, FieldType)] = &[
+    ("time_ns", FieldType::Number),
+    ("period", FieldType::Number),
+    ("from", FieldType::Text),
+    ("to", FieldType::Text),
+    ("reason", FieldType::OptionalText),
+];
+
+/// The JSON Schema (draft 2020-12) of an object with `fields`, all required.
+#[must_use]
+pub fn json_schema(title: &str, fields: &[(&str, FieldType)]) -> String {
+    let properties: Vec<String> = fields
+        .iter()
+        .map(|(name, ty)| format!("\"{name}\":{}", ty.json_schema()))
+        .collect();
+    let required: Vec<String> = fields
+        .iter()
+        .map(|(name, _)| format!("\"{name}\""))
+        .collect();
+    format!(
+        r#"{{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"{title}","type":"object","properties":{{{}}},"required":[{}],"additionalProperties":false}}"#,
+        properties.join(","),
+        required.join(",")
+    )
+}
+
+#[cfg(test)]
+pub(crate) fn example_record(period: u64) -> PeriodRecord {
+    PeriodRecord {
+        time_ns: 1_000_000 + period * 100_000,
+        period,
+        lateness_ns: 3_000,
+        state: "engaged",
+        reason: None,
+        position_m: 1e-3,
+        velocity_m_s: -2e-3,
+        force_n: 0.25,
+        remote_seq: Some(period as u32),
+        remote_age_s: Some(5e-5),
+        received_position_m: Some(0.9e-3),
+        remote_position_m: 0.95e-3,
+        remote_velocity_m_s: 0.0,
+        remote_force_n: -0.2,
+        acceleration_ref_m_s2: 12.5,
+        current_a: 0.1,
+        rtt_s: None,
+        cdob_round_trip_ticks: None,
+        passivity_observer_j: 1e-6,
+        passivity_damping_n_s_m: 0.0,
+        true_position_m: Some(1.01e-3),
+        contact_force_n: None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The object's keys, in the order the text has them.
+    fn keys_in_order(json: &str) -> Vec<String> {
+        let map: serde_json::Map<String, serde_json::Value> = serde_json::from_str(json).unwrap();
+        let mut keys: Vec<(usize, String)> = map
+            .keys()
+            .map(|k| (json.find(&format!("\"{k}\":")).unwrap(), k.clone()))
+            .collect();
+        keys.sort();
+        keys.into_iter().map(|(_, k)| k).collect()
+    }
+
+    #[test]
+    fn the_field_tables_match_the_serialised_records_in_order() {
+        let json = serde_json::to_string(&example_record(7)).unwrap();
+        let names: Vec<&str> = PERIOD_FIELDS.iter().map(|(n, _)| *n).collect();
+        assert_eq!(keys_in_order(&json), names);
+        let event = TransitionEvent {
+            time_ns: 1,
+            period: 2,
+            from: "aligning",
+            to: "engaged",
+            reason: None,
+        };
+        let json = serde_json::to_string(&event).unwrap();
+        let names: Vec<&str> = EVENT_FIELDS.iter().map(|(n, _)| *n).collect();
+        assert_eq!(keys_in_order(&json), names);
+    }
+
+    #[test]
+    fn the_schema_is_json_that_requires_every_field_with_its_type() {
+        let schema: serde_json::Value =
+            serde_json::from_str(&json_schema("PeriodRecord", PERIOD_FIELDS)).unwrap();
+        let props = schema["properties"].as_object().unwrap();
+        assert_eq!(props.len(), PERIOD_FIELDS.len());
+        assert_eq!(props["position_m"]["type"], "number");
+        assert_eq!(props["rtt_s"]["type"][1], "null");
+        assert_eq!(
+            schema["required"].as_array().unwrap().len(),
+            PERIOD_FIELDS.len()
+        );
+        // A record's values have the declared types.
+        let record: serde_json::Value = serde_json::to_value(example_record(1)).unwrap();
+        for (name, ty) in PERIOD_FIELDS {
+            let v = &record[*name];
+            let ok = match ty {
+                FieldType::Number => v.is_number(),
+                FieldType::OptionalNumber => v.is_number() || v.is_null(),
+                FieldType::Text => v.is_string(),
+                FieldType::OptionalText => v.is_string() || v.is_null(),
+            };
+            assert!(ok, "{name}: {v}");
+        }
+    }
+}
