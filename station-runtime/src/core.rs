@@ -16,16 +16,23 @@
 //! reference through its own DOB (which is what makes it the nominal plant the CDOB assumes)
 //! and echoes the sequence number of the reference its measurement reflects (`echo_seq`).
 //!
+//! The slave plays the references out of a jitter buffer, one per period, a constant
+//! [`PLAYOUT_LAG_TICKS`] behind the newest: the master's model assumes each is applied exactly
+//! once, in order.
+//!
 //! **Measured limits of this scheme with the EHTS slave** (`telehaptic-sim run`, 50 ms each
-//! way, ±5 ms, 1 %, 10 s, `g_c` = 1000 rad/s, `g_r` = 2 rad/s): aligned RMS tracking error
-//! 1 868 µm in free motion, 596 µm on the soft object, 577 µm on the hard one, against 5.7,
-//! 18.7 and 98 µm for `none`. The slave has no position loop of its own: (1) the EHTS's static
-//! friction holds it until its DOB winds up against the small references, then it lurches;
-//! (2) its contact force reaches its own acceleration only through a whole round trip; (3) what
-//! the slave and the nominal model disagree on is corrected only through the slow re-basing
-//! (full re-basing diverged within 0.5 s). Keeping the force mode at the slave (the master
-//! sends only the position mode) fixed contact but drifted by millimetres in free motion: the
-//! slave's own terms double-integrate outside the master's model. `none` is the default.
+//! way, ±5 ms, 1 %, 10 s, `g_c` = 1000 rad/s): applying the newest reference instead of the
+//! playout, with `g_r` = 2 rad/s, tracked at 1 868 µm aligned RMS in free motion, 596 µm on the
+//! soft object and 577 µm on the hard one (without jitter free motion was 8.7 µm: jitter made
+//! the slave repeat and skip references). With the playout: 541 / 294 / 219 µm at `g_r` = 2;
+//! 39.7 / 153.5 / 202.5 µm at `g_r` = 10 (the default; at 20 the hard grasp and at 40 the
+//! soft one lose stability). `none` gives 5.7 / 18.7 / 98 µm. What is left: the slave has no
+//! position loop of its own, so (1) the EHTS's static friction holds it until its DOB winds up
+//! against the small references, then it lurches; (2) its contact force reaches its own
+//! acceleration only through a whole round trip; (3) what the slave and the nominal model
+//! disagree on is corrected only through the re-basing. Keeping the force mode at the slave
+//! (the master sends only the position mode) fixed contact but drifted by millimetres in free
+//! motion. `none` is the default.
 //!
 //! Both send `echo_seq` and `echo_hold_ns` (how long the echoed sample was held), from which
 //! the peer gets RTT without clock sync ([`protocol::timing`]).
@@ -62,8 +69,8 @@ pub enum Compensation {
         #[serde(default = "default_cdob_cutoff")]
         cutoff_rad_s: f64,
         /// Re-basing bandwidth `g_r` (rad/s): how fast model offsets seen in the echoes are
-        /// removed; far below the position loop's crossover, so the slave's mismatch with the
-        /// nominal model is not fed back through the delay.
+        /// removed; well below the position loop's crossover, so the slave's mismatch with the
+        /// nominal model is not fed back through the delay (measured in the module docs).
         #[serde(default = "default_cdob_rebase")]
         rebase_rad_s: f64,
     },
@@ -74,7 +81,7 @@ fn default_cdob_cutoff() -> f64 {
 }
 
 fn default_cdob_rebase() -> f64 {
-    2.0
+    10.0
 }
 
 impl Compensation {
@@ -194,6 +201,76 @@ pub struct RemoteSeen {
     pub age_s: f64,
 }
 
+/// The references a `cdob` slave has received, played out one per period at a constant lag
+/// behind the newest (a jitter buffer). The master's nominal model assumes every reference is
+/// applied exactly once, in order; applying "the newest one" instead repeats a reference
+/// whenever jitter leaves a period without a new arrival and skips some after a burst, and
+/// each repeat or skip integrates twice into a position error the CDOB cannot see (measured:
+/// free motion at 50 ms ± 5 ms went from 8.7 µm aligned RMS without jitter to 1.5 mm with it).
+#[derive(Debug, Clone)]
+struct Playout {
+    /// `(seq, reference)` by `seq % len`.
+    buffer: Box<[(u32, f64)]>,
+    /// The sequence number applied last.
+    cursor: Option<u32>,
+    /// The newest sequence number received.
+    newest: Option<u32>,
+    /// The reference applied last (repeated when one is lost).
+    last_m_s2: f64,
+    /// How far the cursor trails the newest reference (periods).
+    lag: u32,
+}
+
+/// Playout lag at a `cdob` slave (periods): 10 ms at 10 kHz, twice the ±5 ms jitter the
+/// standard scenarios inject.
+pub const PLAYOUT_LAG_TICKS: u32 = 100;
+
+impl Playout {
+    fn new(lag: u32) -> Self {
+        Self {
+            buffer: vec![(u32::MAX, 0.0); (4 * lag as usize).max(64)].into_boxed_slice(),
+            cursor: None,
+            newest: None,
+            last_m_s2: 0.0,
+            lag,
+        }
+    }
+
+    fn reset(&mut self) {
+        self.cursor = None;
+        self.newest = None;
+        self.last_m_s2 = 0.0;
+    }
+
+    fn receive(&mut self, seq: u32, reference_m_s2: f64) {
+        let len = self.buffer.len();
+        self.buffer[seq as usize % len] = (seq, reference_m_s2);
+        if self.newest.is_none_or(|n| newer(seq, n)) {
+            self.newest = Some(seq);
+        }
+    }
+
+    /// The reference for this period and its sequence number, if any arrived yet.
+    fn next(&mut self) -> Option<(u32, f64)> {
+        let newest = self.newest?;
+        let behind = |c: u32| newest.wrapping_sub(c);
+        let cursor = match self.cursor {
+            None => newest.wrapping_sub(self.lag),
+            Some(c) if behind(c) > 2 * self.lag && behind(c) < u32::MAX / 2 => {
+                newest.wrapping_sub(self.lag)
+            }
+            Some(c) if c == newest => c,
+            Some(c) => c.wrapping_add(1),
+        };
+        self.cursor = Some(cursor);
+        let (seq, reference) = self.buffer[cursor as usize % self.buffer.len()];
+        if seq == cursor {
+            self.last_m_s2 = reference;
+        }
+        Some((cursor, self.last_m_s2))
+    }
+}
+
 /// Send times kept to turn echoes into round trips: 0.82 s at 10 kHz.
 const SENT_HISTORY: usize = 8192;
 
@@ -229,6 +306,11 @@ pub struct StationCore<D> {
     /// `(seq, send time)` of the last [`SENT_HISTORY`] samples sent, by `seq % SENT_HISTORY`.
     sent_at_s: Box<[(u32, f64)]>,
     rtt_s: Option<f64>,
+    /// At a slave: whether the peer sends references (a `cdob` master), and their playout.
+    cdob_peer: bool,
+    playout: Playout,
+    /// The reference the playout gave this period.
+    played_m_s2: Option<f64>,
 }
 
 fn axes1(v: f64) -> Axes {
@@ -280,6 +362,9 @@ impl<D: Device> StationCore<D> {
             applied_seq: None,
             sent_at_s: vec![(u32::MAX, f64::NAN); SENT_HISTORY].into_boxed_slice(),
             rtt_s: None,
+            cdob_peer: false,
+            playout: Playout::new(PLAYOUT_LAG_TICKS),
+            played_m_s2: None,
         }
     }
 
@@ -290,6 +375,8 @@ impl<D: Device> StationCore<D> {
         self.remote = None;
         self.applied_seq = None;
         self.rtt_s = None;
+        self.playout.reset();
+        self.cdob_peer = false;
         self.tdpa.reset();
     }
 
@@ -321,16 +408,17 @@ impl<D: Device> StationCore<D> {
         }
     }
 
-    /// One control period at `now_s`, with the newest remote sample that arrived since the
-    /// last period (if any) and the e-stop flag.
-    pub fn step(&mut self, now_s: f64, arrived: Option<&Sample>, e_stop: bool) -> PeriodOutput {
-        // 1. Sense.
-        let q = self.device.read_position_m();
-        let local = self.side.sense(q);
-        // 2. Newest remote sample (stale and duplicate sequence numbers are ignored).
-        if let Some(s) = arrived
-            && self.remote.is_none_or(|r| newer(s.seq, r.sample.seq))
+    /// Takes a sample that arrived at `now_s`: the newest becomes the remote state (stale and
+    /// duplicate sequence numbers are ignored); at a slave, a reference it carries goes to the
+    /// playout buffer. Call it for every sample that arrived, then [`StationCore::step`].
+    pub fn receive(&mut self, now_s: f64, s: &Sample) {
+        if self.role == Role::Slave
+            && let Some(a) = &s.acceleration_ref
         {
+            self.cdob_peer = true;
+            self.playout.receive(s.seq, first(a));
+        }
+        if self.remote.is_none_or(|r| newer(s.seq, r.sample.seq)) {
             self.remote = Some(Remote {
                 sample: *s,
                 arrival_s: now_s,
@@ -343,6 +431,26 @@ impl<D: Device> StationCore<D> {
                 }
             }
         }
+    }
+
+    /// One control period at `now_s`, with the newest remote sample that arrived since the
+    /// last period (if any; or `None` after handing every arrival to [`StationCore::receive`])
+    /// and the e-stop flag.
+    pub fn step(&mut self, now_s: f64, arrived: Option<&Sample>, e_stop: bool) -> PeriodOutput {
+        // 1. Sense.
+        let q = self.device.read_position_m();
+        let local = self.side.sense(q);
+        // 2. Newest remote sample (stale and duplicate sequence numbers are ignored).
+        if let Some(s) = arrived {
+            self.receive(now_s, s);
+        }
+        // 2a. At a `cdob` slave, this period's reference from the playout buffer.
+        let played = if self.role == Role::Slave && self.cdob_peer {
+            self.playout.next()
+        } else {
+            None
+        };
+        self.played_m_s2 = played.map(|(_, a)| a);
         // 3. The remote state the law uses.
         let received = self.received().unwrap_or(local);
         let mut remote_used = received;
@@ -426,11 +534,10 @@ impl<D: Device> StationCore<D> {
             self.seq = self.seq.wrapping_add(1);
         }
         // The reference this period applied is what the next measurement reflects.
-        if self.role == Role::Slave
-            && state_applies_remote(state)
-            && let Some(r) = self.remote.filter(|r| r.sample.acceleration_ref.is_some())
+        if state_applies_remote(state)
+            && let Some((seq, _)) = played
         {
-            self.applied_seq = Some(r.sample.seq);
+            self.applied_seq = Some(seq);
         }
         PeriodOutput {
             sample,
@@ -474,11 +581,9 @@ impl<D: Device> StationCore<D> {
         };
         let (diff, com) = self.law.modal_references(master, slave);
         let r = self.law.modal_to_joint();
-        // A cdob slave applies the reference the master computed for it.
-        if self.role == Role::Slave
-            && let Some(a) = self.remote.and_then(|r| r.sample.acceleration_ref)
-        {
-            return (first(&a), None);
+        // A cdob slave applies the reference the master computed for it, in playout order.
+        if let Some(a) = self.played_m_s2 {
+            return (a, None);
         }
         let a = r[(row, 0)] * diff[0] + r[(row, 1)] * com[0];
         let a_slave = (self.role == Role::Master && self.cdob.is_some())
@@ -597,5 +702,38 @@ impl<D> StationCore<D> {
     #[must_use]
     pub fn scaling(&self) -> control_core::bilateral::Scaling {
         self.law.scaling()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_playout_applies_each_reference_once_in_order_at_a_constant_lag() {
+        let mut p = Playout::new(3);
+        assert_eq!(p.next(), None, "nothing received yet");
+        // A burst of five references in reverse order, then one period at a time.
+        for seq in (10..15).rev() {
+            p.receive(seq, f64::from(seq));
+        }
+        // The cursor starts 3 behind the newest (14) and advances one per period.
+        let played: Vec<_> = (0..5).map(|_| p.next().unwrap()).collect();
+        assert_eq!(
+            played,
+            [(11, 11.0), (12, 12.0), (13, 13.0), (14, 14.0), (14, 14.0)],
+            "dry at the newest: holds it"
+        );
+        // A lost reference (16) repeats the last one; the cursor keeps its pace.
+        p.receive(15, 15.0);
+        p.receive(17, 17.0);
+        assert_eq!(p.next(), Some((15, 15.0)));
+        assert_eq!(p.next(), Some((16, 15.0)));
+        assert_eq!(p.next(), Some((17, 17.0)));
+        // Far behind (a stall): it jumps back to the lag instead of replaying the backlog.
+        p.receive(100, 100.0);
+        assert_eq!(p.next().unwrap().0, 97);
+        p.reset();
+        assert_eq!(p.next(), None);
     }
 }

@@ -152,7 +152,7 @@ mod tests {
             s.compensation,
             Compensation::Cdob {
                 cutoff_rad_s: 500.0,
-                rebase_rad_s: 2.0
+                rebase_rad_s: 10.0
             }
         );
         assert_eq!(s.impairment_profile().unwrap().delay_ms, 50.0);

@@ -130,3 +130,30 @@ fn an_outage_puts_the_slave_in_safe_hold_and_it_rejoins_without_a_fault() {
     );
     assert!(m.stable, "{m:?}");
 }
+
+#[test]
+fn cdob_with_the_slave_playout_stays_stable_and_bounded_under_jitter() {
+    // Regression bound for the slave's jitter buffer (core module docs): applying the newest
+    // reference instead tracked free motion at 1 868 µm aligned RMS (6× the amplitude) here;
+    // with the playout it is 39.7 µm (13 %). The goal (≤ 5 %, better than `none`) is
+    // not met yet, and this test does not pretend it is.
+    for environment in [RigEnvironment::Free, RigEnvironment::Soft] {
+        let mut t = trial(environment, "delay=50ms,jitter=5ms,loss=1%", 10.0, 1);
+        t.compensation = Compensation::from_name("cdob").unwrap();
+        let m = run(&t).unwrap();
+        assert!(m.stable, "{environment:?}: {m:?}");
+        assert!(
+            m.position_rms_error_aligned_m < 0.6 * m.motion_amplitude_m,
+            "{environment:?}: aligned {:.1} µm of {:.1} µm",
+            m.position_rms_error_aligned_m * 1e6,
+            m.motion_amplitude_m * 1e6
+        );
+        if environment == RigEnvironment::Free {
+            assert!(
+                m.position_rms_error_aligned_m < 0.2 * m.motion_amplitude_m,
+                "free motion: aligned {:.1} µm",
+                m.position_rms_error_aligned_m * 1e6
+            );
+        }
+    }
+}
