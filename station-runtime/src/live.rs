@@ -905,4 +905,91 @@ mod tests {
         assert_eq!((s.sessions, s.engaged_periods), (0, 0), "{s:?}");
         assert_eq!(s.state, SafetyState::Idle);
     }
+
+    /// A link that delivers `commands` on the control channel after the given numbers of
+    /// polls, as an operator's console or the status service would send them.
+    struct CommandsAfter<L> {
+        inner: L,
+        polls: u32,
+        commands: Vec<(u32, ControlCommand)>,
+    }
+
+    impl<L: Link> Link for CommandsAfter<L> {
+        fn send_sample(&mut self, frame: &Frame) -> Result<(), protocol::LinkError> {
+            self.inner.send_sample(frame)
+        }
+        fn try_recv_sample(&mut self) -> Result<Option<Frame>, protocol::LinkError> {
+            self.inner.try_recv_sample()
+        }
+        fn send_control(&mut self, frame: &Frame) -> Result<(), protocol::LinkError> {
+            self.inner.send_control(frame)
+        }
+        fn try_recv_control(&mut self) -> Result<Option<Frame>, protocol::LinkError> {
+            self.polls += 1;
+            if let Some(i) = self.commands.iter().position(|(at, _)| self.polls >= *at) {
+                let (_, command) = self.commands.remove(i);
+                let m = Message::Control(ControlMessage { seq: 0, command });
+                return Ok(Some(Frame::encode(1, &m).unwrap()));
+            }
+            self.inner.try_recv_control()
+        }
+    }
+
+    #[test]
+    fn an_e_stop_on_the_control_channel_latches_a_fault_until_acknowledged() {
+        let (master, slave) = cores();
+        let (a, b) = MemoryLink::pair(4096);
+        let dir = tempfile::tempdir().unwrap();
+        let slave_options = options(Role::Slave, 7, 3.0, Some(dir.path().join("s.mcap")));
+        // The link thread polls about every 60 µs: e-stop after ~0.5 s, acknowledge ~0.4 s later.
+        let slave_link = CommandsAfter {
+            inner: b,
+            polls: 0,
+            commands: vec![
+                (8_000, ControlCommand::EStop),
+                (14_000, ControlCommand::AcknowledgeFault),
+            ],
+        };
+        let slave_run = std::thread::spawn(move || {
+            run_live(Role::Slave, slave, move || Ok(slave_link), &slave_options)
+        });
+        run_live(
+            Role::Master,
+            master,
+            move || Ok(a),
+            &options(Role::Master, 7, 3.0, None),
+        )
+        .unwrap();
+        let s = slave_run.join().unwrap().unwrap();
+        let r = recording::read::read_recording(s.recording.as_ref().unwrap()).unwrap();
+        let events: Vec<(String, Option<String>)> = r
+            .events
+            .iter()
+            .map(|e| {
+                (
+                    e["to"].as_str().unwrap().to_owned(),
+                    e["reason"].as_str().map(str::to_owned),
+                )
+            })
+            .collect();
+        let fault = events
+            .iter()
+            .position(|e| e == &("faulted".to_owned(), Some("e_stop".to_owned())))
+            .unwrap_or_else(|| panic!("no e-stop fault: {events:?}"));
+        let after: Vec<&str> = events[fault + 1..].iter().map(|e| e.0.as_str()).collect();
+        // Acknowledged: `Faulted` → `Idle` → (started again) `Aligning` in one period, then
+        // engaged after the alignment.
+        assert!(
+            after.len() >= 2 && after[..2] == ["aligning", "engaged"],
+            "{events:?}"
+        );
+        assert_eq!(events[fault - 1].0, "engaged", "{events:?}");
+        // While faulted, the slave held its pose: its current is the hold's, never the law's.
+        let faulted: Vec<_> = r
+            .periods
+            .iter()
+            .filter(|p| p["state"] == "faulted")
+            .collect();
+        assert!(faulted.len() > 100, "{} faulted periods", faulted.len());
+    }
 }

@@ -157,3 +157,35 @@ fn cdob_with_the_slave_playout_stays_stable_and_bounded_under_jitter() {
         }
     }
 }
+
+#[test]
+fn the_passivity_controller_turns_an_unstable_delayed_palpation_into_a_stable_one() {
+    // The probe pressing the soft gel at 50 ms ± 5 ms, 1 %: uncompensated, the grasp force
+    // grows until the supervisor's force limit ends the trial (at 0.31 s here); with the TDPA
+    // controller on, the channel's energy deficit is dissipated and nothing faults.
+    let run_probe = |controller: bool| {
+        let mut rig = RigConfig::thesis(Instrument::Probe, RigEnvironment::Soft);
+        rig.seconds = 4.0;
+        let t = VirtualTrial {
+            rig,
+            passivity: PassivityConfig {
+                controller,
+                ..PassivityConfig::default()
+            },
+            ..trial(
+                RigEnvironment::Soft,
+                "delay=50ms,jitter=5ms,loss=1%",
+                4.0,
+                1,
+            )
+        };
+        run(&t).unwrap()
+    };
+    let off = run_probe(false);
+    assert!(!off.stable, "{off:?}");
+    assert!(off.first_fault_s.is_some(), "{off:?}");
+    let on = run_probe(true);
+    assert!(on.stable, "{on:?}");
+    assert_eq!((on.first_fault_s, on.slave_reason), (None, None), "{on:?}");
+    assert!(on.peak_tip_force_n < SafetyLimits::default().force_limit_n);
+}
