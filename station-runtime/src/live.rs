@@ -834,22 +834,42 @@ mod tests {
         .unwrap()
     }
 
-    #[test]
-    fn two_live_stations_pair_engage_and_record_every_period() {
+    /// Runs a slave (on its own thread) and a master live over the two links; the master's
+    /// result and the slave's summary.
+    fn run_pair<LM, LS>(
+        master_link: LM,
+        slave_link: LS,
+        master_options: LiveOptions,
+        slave_options: LiveOptions,
+    ) -> (Result<LiveSummary, LiveError>, LiveSummary)
+    where
+        LM: Link + Send + 'static,
+        LS: Link + Send + 'static,
+    {
         let (master, slave) = cores();
-        let (a, b) = MemoryLink::pair(4096);
-        let dir = tempfile::tempdir().unwrap();
-        let slave_options = options(Role::Slave, 7, 0.5, Some(dir.path().join("s.mcap")));
-        let slave_run =
-            std::thread::spawn(move || run_live(Role::Slave, slave, move || Ok(b), &slave_options));
+        let slave_run = std::thread::spawn(move || {
+            run_live(Role::Slave, slave, move || Ok(slave_link), &slave_options)
+        });
         let m = run_live(
             Role::Master,
             master,
-            move || Ok(a),
-            &options(Role::Master, 7, 0.5, None),
-        )
-        .unwrap();
-        let s = slave_run.join().unwrap().unwrap();
+            move || Ok(master_link),
+            &master_options,
+        );
+        (m, slave_run.join().unwrap().unwrap())
+    }
+
+    #[test]
+    fn two_live_stations_pair_engage_and_record_every_period() {
+        let (a, b) = MemoryLink::pair(4096);
+        let dir = tempfile::tempdir().unwrap();
+        let (m, s) = run_pair(
+            a,
+            b,
+            options(Role::Master, 7, 0.5, None),
+            options(Role::Slave, 7, 0.5, Some(dir.path().join("s.mcap"))),
+        );
+        let m = m.unwrap();
         for summary in [&m, &s] {
             assert_eq!(summary.timing.periods, 5_000);
             assert_eq!(summary.sessions, 1, "{summary:?}");
@@ -886,18 +906,13 @@ mod tests {
 
     #[test]
     fn a_slave_refuses_a_master_with_other_parameters_and_both_say_why() {
-        let (master, slave) = cores();
         let (a, b) = MemoryLink::pair(4096);
-        let slave_options = options(Role::Slave, 1, 0.4, None);
-        let slave_run =
-            std::thread::spawn(move || run_live(Role::Slave, slave, move || Ok(b), &slave_options));
-        let m = run_live(
-            Role::Master,
-            master,
-            move || Ok(a),
-            &options(Role::Master, 2, 0.4, None),
+        let (m, s) = run_pair(
+            a,
+            b,
+            options(Role::Master, 2, 0.4, None),
+            options(Role::Slave, 1, 0.4, None),
         );
-        let s = slave_run.join().unwrap().unwrap();
         match m {
             Err(LiveError::Refused(RejectReason::ParamsMismatch)) => {}
             other => panic!("expected a refusal, got {other:?}"),
@@ -937,10 +952,8 @@ mod tests {
 
     #[test]
     fn an_e_stop_on_the_control_channel_latches_a_fault_until_acknowledged() {
-        let (master, slave) = cores();
         let (a, b) = MemoryLink::pair(4096);
         let dir = tempfile::tempdir().unwrap();
-        let slave_options = options(Role::Slave, 7, 3.0, Some(dir.path().join("s.mcap")));
         // The link thread polls about every 60 µs: e-stop after ~0.5 s, acknowledge ~0.4 s later.
         let slave_link = CommandsAfter {
             inner: b,
@@ -950,17 +963,13 @@ mod tests {
                 (14_000, ControlCommand::AcknowledgeFault),
             ],
         };
-        let slave_run = std::thread::spawn(move || {
-            run_live(Role::Slave, slave, move || Ok(slave_link), &slave_options)
-        });
-        run_live(
-            Role::Master,
-            master,
-            move || Ok(a),
-            &options(Role::Master, 7, 3.0, None),
-        )
-        .unwrap();
-        let s = slave_run.join().unwrap().unwrap();
+        let (m, s) = run_pair(
+            a,
+            slave_link,
+            options(Role::Master, 7, 3.0, None),
+            options(Role::Slave, 7, 3.0, Some(dir.path().join("s.mcap"))),
+        );
+        m.unwrap();
         let r = recording::read::read_recording(s.recording.as_ref().unwrap()).unwrap();
         let events: Vec<(String, Option<String>)> = r
             .events
