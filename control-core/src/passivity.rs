@@ -54,7 +54,7 @@ pub struct TdpaOutput {
 }
 
 impl TdpaPort {
-    /// A port sampled every `period_s`, with the passivity controller on or off and its damping
+    /// A port sampled nominally every `period_s`, with the passivity controller on or off and its damping
     /// bounded by `max_damping_n_s_m` (a bound keeps a near-zero velocity from demanding an
     /// unbounded force).
     ///
@@ -97,32 +97,40 @@ impl TdpaPort {
         self.peer_energy_in_j = 0.0;
     }
 
-    /// One period: the port's force estimate and velocity, and the newest `E_in` received from
-    /// the peer (if any arrived). Non-finite inputs are ignored (the supervisor faults on them).
+    /// One period of `period_s` — the *measured* period in a live loop, whose late periods
+    /// carry more energy; a non-positive or non-finite value falls back to the nominal period —
+    /// with the port's force estimate and velocity, and the newest `E_in` received from the
+    /// peer (if any arrived). Non-finite inputs are ignored (the supervisor faults on them).
     #[inline]
     pub fn step(
         &mut self,
         force_n: f64,
         velocity_m_s: f64,
         peer_energy_in_j: Option<f64>,
+        period_s: f64,
     ) -> TdpaOutput {
+        let dt = if period_s.is_finite() && period_s > 0.0 {
+            period_s
+        } else {
+            self.period_s
+        };
         if let Some(e) = peer_energy_in_j.filter(|e| e.is_finite()) {
             self.peer_energy_in_j = self.peer_energy_in_j.max(e);
         }
         let power_w = force_n * velocity_m_s;
         if power_w.is_finite() {
             if power_w >= 0.0 {
-                self.energy_in_j += power_w * self.period_s;
+                self.energy_in_j += power_w * dt;
             } else {
-                self.energy_out_j -= power_w * self.period_s;
+                self.energy_out_j -= power_w * dt;
             }
         }
         let mut observer_j = self.peer_energy_in_j - self.energy_out_j + self.dissipated_j;
         let v2 = velocity_m_s * velocity_m_s;
         let mut damping = 0.0;
         if self.controller_on && observer_j < 0.0 && v2 > 0.0 && v2.is_finite() {
-            damping = (-observer_j / (self.period_s * v2)).min(self.max_damping_n_s_m);
-            let dissipated = damping * v2 * self.period_s;
+            damping = (-observer_j / (dt * v2)).min(self.max_damping_n_s_m);
+            let dissipated = damping * v2 * dt;
             self.dissipated_j += dissipated;
             observer_j += dissipated;
         }
@@ -144,7 +152,7 @@ mod tests {
     fn energy_in_integrates_positive_power_exactly() {
         let mut p = TdpaPort::new(T, false, 100.0).unwrap();
         for _ in 0..10_000 {
-            p.step(2.0, 0.01, None);
+            p.step(2.0, 0.01, None, T);
         }
         // 1 s of 0.02 W.
         assert!(
@@ -152,7 +160,7 @@ mod tests {
             "{}",
             p.energy_in_j()
         );
-        let out = p.step(-1.0, 0.01, None);
+        let out = p.step(-1.0, 0.01, None, T);
         assert!(
             (p.energy_in_j() - 0.02).abs() < 1e-12,
             "output power is not input"
@@ -175,10 +183,10 @@ mod tests {
         let mut sent = std::collections::VecDeque::new();
         let mut w = 0.0;
         for _ in 0..1_000 {
-            m.step(1.0, 0.01, None);
+            m.step(1.0, 0.01, None, T);
             sent.push_back(m.energy_in_j());
             let received = (sent.len() > d).then(|| sent.pop_front().unwrap());
-            w = s.step(-1.0, 0.01, received).observer_j;
+            w = s.step(-1.0, 0.01, received, T).observer_j;
         }
         assert!((w + d as f64 * T * 0.01).abs() < 1e-12, "W = {w}");
     }
@@ -187,19 +195,19 @@ mod tests {
     fn the_controller_dissipates_exactly_the_deficit_within_its_bound() {
         let mut p = TdpaPort::new(T, true, 1e6).unwrap();
         // The port delivers 1 W with no peer input: the deficit T·1 W is dissipated each period.
-        let out = p.step(-100.0, 0.01, Some(0.0));
+        let out = p.step(-100.0, 0.01, Some(0.0), T);
         assert!(out.observer_j.abs() < 1e-15, "{out:?}");
         // α = −W/(T v²) = 1e-4 / (1e-4 · 1e-4) = 1e4 N·s/m; f = −α v = −100 N.
         assert!((out.damping_n_s_m - 1e4).abs() < 1e-6, "{out:?}");
         assert!((out.force_n + 100.0).abs() < 1e-9, "{out:?}");
         // Bounded: with a 10 N·s/m bound the deficit is only partly removed.
         let mut bounded = TdpaPort::new(T, true, 10.0).unwrap();
-        let out = bounded.step(-100.0, 0.01, Some(0.0));
+        let out = bounded.step(-100.0, 0.01, Some(0.0), T);
         assert_eq!(out.damping_n_s_m, 10.0);
         assert!(out.observer_j < 0.0);
         // Off: observes, never acts.
         let mut off = TdpaPort::new(T, false, 10.0).unwrap();
-        let out = off.step(-100.0, 0.01, Some(0.0));
+        let out = off.step(-100.0, 0.01, Some(0.0), T);
         assert_eq!((out.damping_n_s_m, out.force_n), (0.0, -0.0));
         assert!(out.observer_j < 0.0);
     }
@@ -207,12 +215,18 @@ mod tests {
     #[test]
     fn reordered_and_non_finite_energy_never_raises_the_observer() {
         let mut p = TdpaPort::new(T, false, 10.0).unwrap();
-        p.step(-1.0, 0.01, Some(5.0));
-        let w1 = p.step(0.0, 0.0, Some(1.0)).observer_j;
-        let w2 = p.step(0.0, 0.0, Some(f64::NAN)).observer_j;
+        p.step(-1.0, 0.01, Some(5.0), T);
+        let w1 = p.step(0.0, 0.0, Some(1.0), T).observer_j;
+        let w2 = p.step(0.0, 0.0, Some(f64::NAN), T).observer_j;
         assert_eq!(w1, w2);
         assert!((w1 - (5.0 - 1e-6)).abs() < 1e-12, "{w1}");
         assert!(TdpaPort::new(0.0, true, 1.0).is_err());
+        // A late period (3 T) carries three periods' energy; a bad measurement falls back to T.
+        let mut late = TdpaPort::new(T, false, 10.0).unwrap();
+        late.step(2.0, 0.01, None, 3.0 * T);
+        assert!((late.energy_in_j() - 0.02 * 3.0 * T).abs() < 1e-15);
+        late.step(2.0, 0.01, None, f64::NAN);
+        assert!((late.energy_in_j() - 0.02 * 4.0 * T).abs() < 1e-15);
         assert!(TdpaPort::new(T, true, f64::INFINITY).is_err());
     }
 }

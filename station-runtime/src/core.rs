@@ -311,6 +311,8 @@ pub struct StationCore<D> {
     playout: Playout,
     /// The reference the playout gave this period.
     played_m_s2: Option<f64>,
+    /// The previous period's `now_s`, to measure the period.
+    last_now_s: Option<f64>,
 }
 
 fn axes1(v: f64) -> Axes {
@@ -365,6 +367,7 @@ impl<D: Device> StationCore<D> {
             cdob_peer: false,
             playout: Playout::new(PLAYOUT_LAG_TICKS),
             played_m_s2: None,
+            last_now_s: None,
         }
     }
 
@@ -477,13 +480,18 @@ impl<D: Device> StationCore<D> {
             Role::Slave => local.force_n[0],
             Role::Master => 0.0,
         };
-        // 5a. The passivity observer on this port; its controller damps while the law runs.
+        // 5a. The passivity observer on this port, integrating over the measured period (a late
+        // period carries more energy); its controller damps while the law runs. The observers
+        // keep their exact discretisation for the nominal period.
+        let measured_period_s = self.last_now_s.map_or(f64::NAN, |t| now_s - t);
+        self.last_now_s = Some(now_s);
         let passivity = self.tdpa.step(
             local.force_n[0],
             local.velocity_m_s[0],
             self.remote
                 .and_then(|r| r.sample.energy_j)
                 .map(|e| first(&e)),
+            measured_period_s,
         );
         let a_local = a_local + passivity.force_n / self.side.nominal().inertia_kg;
         let mut a_applied = a_local;
