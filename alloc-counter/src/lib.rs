@@ -6,13 +6,23 @@
 //! static GLOBAL: alloc_counter::Counting = alloc_counter::Counting;
 //! ```
 //!
-//! and compare [`allocations`] before and after the path. Keep such a test alone in its
-//! binary (its own `tests/*.rs` file with one `#[test]`), so no other test allocates meanwhile.
+//! and compare [`allocations`] before and after the path. The count is per thread: what the
+//! calling thread allocated, which is the property a control loop needs (it runs on one
+//! thread) and is immune to the test harness allocating on its own threads meanwhile (in CI,
+//! under load, libtest's main thread once allocated 4 times inside a measured window).
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    /// This thread's allocations. Const-initialised: reading it never allocates.
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn count() {
+    // `try_with`: during thread teardown the slot may be gone; those allocations are not ours.
+    let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
+}
 
 /// The counting allocator (forwards to the system allocator).
 #[derive(Debug, Clone, Copy, Default)]
@@ -22,7 +32,7 @@ pub struct Counting;
 #[allow(unsafe_code)]
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
     }
@@ -31,14 +41,15 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         // SAFETY: same contract as the caller's.
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
 
-/// Allocations and reallocations so far in this process (when [`Counting`] is installed).
+/// Allocations and reallocations the calling thread has made so far (when [`Counting`] is
+/// installed).
 #[must_use]
 pub fn allocations() -> usize {
-    ALLOCATIONS.load(Ordering::Relaxed)
+    ALLOCATIONS.try_with(Cell::get).unwrap_or(0)
 }
