@@ -364,6 +364,15 @@ impl<D: DisturbanceObserver, R: DisturbanceObserver> BilateralSide<D, R> {
         );
         self.current_ref_a
     }
+
+    /// Tells the observers the current the device was really given, when the caller limited
+    /// [`BilateralSide::actuate`]'s reference (to the device rating, or to zero on a guard):
+    /// the DOB and RFOB must see the input the plant got, or a saturated drive shows up as an
+    /// external force that is not there.
+    #[inline]
+    pub fn applied_current_a(&mut self, current_a: f64) {
+        self.current_ref_a = current_a;
+    }
 }
 
 /// Maps task-space acceleration references to joint space for a device whose task position is

@@ -11,9 +11,11 @@
 //!   slave model on the slave reference it sends, and feeds the law the *compensated* slave
 //!   state from [`Cdob::estimate`] instead of the delayed one. It sends `ẍ_s^ref` with its
 //!   sequence number ([`Cdob::push_reference`] returns it).
-//! - **Slave** applies the newest reference it has (its DOB makes it nominal) and sends its
-//!   position, velocity and force estimate with the **echo** of the sequence number of the
-//!   reference it last applied.
+//! - **Slave** applies each reference through its DOB, held to the model state the master
+//!   sends with it ([`Cdob::nominal`] before [`Cdob::push_reference`]) by a local servo, which
+//!   is what makes it the nominal plant (`station_runtime::core` documents and measures why),
+//!   and sends its position, velocity and force estimate with the **echo** of the sequence
+//!   number of the reference it last applied.
 //!
 //! ## The estimate
 //! Per master tick `k` (period `T_s`), with the nominal model

@@ -82,6 +82,12 @@ impl TdpaPort {
         self.energy_in_j
     }
 
+    /// The nominal sampling period (s).
+    #[must_use]
+    pub fn period_s(&self) -> f64 {
+        self.period_s
+    }
+
     /// Whether the passivity controller acts.
     #[must_use]
     pub fn controller_on(&self) -> bool {

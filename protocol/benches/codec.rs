@@ -17,7 +17,7 @@ fn sample(dof: usize) -> Sample {
         position: Axes::new(&v).expect("valid"),
         velocity: Axes::new(&v).expect("valid"),
         force: Axes::new(&v).expect("valid"),
-        acceleration_ref: None,
+        reference: None,
         energy_j: Some(Axes::new(&v).expect("valid")),
         ..Sample::zeros(dof)
     }

@@ -38,5 +38,5 @@ pub use link::{Frame, FrameReceiver, Link, LinkError};
 pub use message::{
     Axes, ControlCommand, ControlMessage, DecodeError, EncodeError, Expect, Header, Heartbeat,
     Hello, MAX_DOF, MAX_FRAME_BYTES, Message, MessageKind, PROTOCOL_VERSION, RejectReason, Role,
-    SafetyFlags, Sample, Welcome, decode, decode_into, encode,
+    SafetyFlags, Sample, SlaveReference, Welcome, decode, decode_into, encode,
 };

@@ -16,7 +16,7 @@ use thiserror::Error;
 /// The frame magic: `"TH"`.
 pub const MAGIC: [u8; 2] = *b"TH";
 /// The protocol version this crate speaks.
-pub const PROTOCOL_VERSION: u8 = 1;
+pub const PROTOCOL_VERSION: u8 = 2;
 /// Most degrees of freedom a sample carries.
 pub const MAX_DOF: usize = 6;
 /// Largest frame accepted or produced (bytes).
@@ -192,6 +192,34 @@ impl SafetyFlags {
     }
 }
 
+/// What a master running the CDOB commands its slave for one period (research note §1.4,
+/// Option A): the acceleration reference and the nominal slave state it is applied from, which
+/// the slave's local servo holds it to.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SlaveReference {
+    /// Acceleration reference (m/s² or rad/s²).
+    pub acceleration: Axes,
+    /// The nominal slave model's position before this reference (m or rad).
+    pub position: Axes,
+    /// The nominal slave model's velocity before this reference.
+    pub velocity: Axes,
+}
+
+impl SlaveReference {
+    fn zeros(dof: usize) -> Self {
+        Self {
+            acceleration: Axes::zeros(dof),
+            position: Axes::zeros(dof),
+            velocity: Axes::zeros(dof),
+        }
+    }
+
+    fn dof(&self) -> Option<usize> {
+        let n = self.acceleration.dof();
+        (self.position.dof() == n && self.velocity.dof() == n).then_some(n)
+    }
+}
+
 /// One control period's state, sent to the peer.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Sample {
@@ -210,8 +238,8 @@ pub struct Sample {
     pub velocity: Axes,
     /// External force estimates (N or N·m).
     pub force: Axes,
-    /// Acceleration reference, for compensators that need it.
-    pub acceleration_ref: Option<Axes>,
+    /// The slave's reference, from a master that computes it (the CDOB).
+    pub reference: Option<SlaveReference>,
     /// Cumulative energy per axis (J), for passivity observers.
     pub energy_j: Option<Axes>,
     /// Safety state.
@@ -230,7 +258,7 @@ impl Sample {
             position: Axes::zeros(dof),
             velocity: Axes::zeros(dof),
             force: Axes::zeros(dof),
-            acceleration_ref: None,
+            reference: None,
             energy_j: None,
             flags: SafetyFlags::default(),
         }
@@ -240,18 +268,20 @@ impl Sample {
     #[must_use]
     pub fn dof(&self) -> Option<usize> {
         let n = self.position.dof();
-        let optional_ok = [&self.acceleration_ref, &self.energy_j]
-            .into_iter()
-            .all(|a| a.is_none_or(|a| a.dof() == n));
+        let optional_ok = self.energy_j.is_none_or(|a| a.dof() == n)
+            && self.reference.is_none_or(|r| r.dof() == Some(n));
         (self.velocity.dof() == n && self.force.dof() == n && optional_ok).then_some(n)
     }
 
     fn first_non_finite(&self) -> Option<&'static str> {
-        let fields: [(&'static str, Option<&Axes>); 5] = [
+        let r = self.reference.as_ref();
+        let fields: [(&'static str, Option<&Axes>); 7] = [
             ("position", Some(&self.position)),
             ("velocity", Some(&self.velocity)),
             ("force", Some(&self.force)),
-            ("acceleration_ref", self.acceleration_ref.as_ref()),
+            ("reference.acceleration", r.map(|r| &r.acceleration)),
+            ("reference.position", r.map(|r| &r.position)),
+            ("reference.velocity", r.map(|r| &r.velocity)),
             ("energy_j", self.energy_j.as_ref()),
         ];
         fields
@@ -640,6 +670,21 @@ impl SampleReader<'_> {
         Some(())
     }
 
+    #[inline]
+    fn option_reference_into(&mut self, out: &mut Option<SlaveReference>) -> Option<()> {
+        match self.byte()? {
+            0 => *out = None,
+            1 => {
+                let r = out.get_or_insert(SlaveReference::zeros(0));
+                self.axes_into(&mut r.acceleration)?;
+                self.axes_into(&mut r.position)?;
+                self.axes_into(&mut r.velocity)?;
+            }
+            _ => return None,
+        }
+        Some(())
+    }
+
     /// Every field of `out`, in declaration order (postcard's order).
     #[inline]
     fn sample_into(&mut self, out: &mut Sample) -> Option<()> {
@@ -650,7 +695,7 @@ impl SampleReader<'_> {
         self.axes_into(&mut out.position)?;
         self.axes_into(&mut out.velocity)?;
         self.axes_into(&mut out.force)?;
-        self.option_axes_into(&mut out.acceleration_ref)?;
+        self.option_reference_into(&mut out.reference)?;
         self.option_axes_into(&mut out.energy_j)?;
         out.flags = SafetyFlags(self.byte()?);
         Some(())
@@ -776,7 +821,7 @@ mod tests {
             position: Axes::new(&[0.001, -0.002, 0.0]).unwrap(),
             velocity: Axes::new(&[0.5, 0.0, -0.25]).unwrap(),
             force: Axes::new(&[1.5, 0.0, 0.0]).unwrap(),
-            acceleration_ref: None,
+            reference: None,
             energy_j: Some(Axes::new(&[0.0, 0.125, 0.0]).unwrap()),
             flags: SafetyFlags(SafetyFlags::ENGAGED),
         }
@@ -799,7 +844,7 @@ mod tests {
         let n = encode(0x0102_0304, &Message::Sample(sample_3dof()), &mut buf).unwrap();
         assert_eq!(
             hex(&buf[..n]),
-            "5448010104030201\
+            "5448020104030201\
              07\
              fb94ebdc03\
              05\
@@ -820,13 +865,13 @@ mod tests {
             &mut buf,
         )
         .unwrap();
-        assert_eq!(hex(&buf[..n]), "5448010401000000ac0205");
+        assert_eq!(hex(&buf[..n]), "5448020401000000ac0205");
         let control = ControlMessage {
             seq: 2,
             command: ControlCommand::EStop,
         };
         let n = encode(1, &Message::Control(control), &mut buf).unwrap();
-        assert_eq!(hex(&buf[..n]), "54480105010000000202");
+        assert_eq!(hex(&buf[..n]), "54480205010000000202");
     }
 
     #[test]
@@ -987,10 +1032,10 @@ mod tests {
                 axes_strategy(dof),
                 axes_strategy(dof),
                 axes_strategy(dof),
-                proptest::option::of(axes_strategy(dof)),
+                proptest::option::of((axes_strategy(dof), axes_strategy(dof), axes_strategy(dof))),
                 proptest::option::of(axes_strategy(dof)),
             )
-                .prop_map(|((seq, t, echo, hold, flags), p, v, f, a, e)| Sample {
+                .prop_map(|((seq, t, echo, hold, flags), p, v, f, r, e)| Sample {
                     seq,
                     sender_time_ns: t,
                     echo_seq: echo,
@@ -998,7 +1043,11 @@ mod tests {
                     position: p,
                     velocity: v,
                     force: f,
-                    acceleration_ref: a,
+                    reference: r.map(|(acceleration, position, velocity)| SlaveReference {
+                        acceleration,
+                        position,
+                        velocity,
+                    }),
                     energy_j: e,
                     flags: SafetyFlags(flags),
                 })

@@ -8,31 +8,37 @@
 //! own state and the newest *delayed* remote state, and sends its position, velocity and force
 //! estimate. Nothing compensates the delay.
 //!
-//! With **`cdob`** (research note §1.4, Option A): the **master** runs the
-//! [`Cdob`](control_core::compensation::Cdob) on the slave references it sends, evaluates the
-//! law with the *compensated* slave position and velocity (the force stays delayed), computes
-//! both sides' acceleration references, and sends its state plus the slave's reference
-//! (`acceleration_ref`) with its sequence number. The **slave** applies the newest received
-//! reference through its own DOB (which is what makes it the nominal plant the CDOB assumes)
-//! and echoes the sequence number of the reference its measurement reflects (`echo_seq`).
+//! With **`cdob`** (research note §1.4, Option A, plus a slave-side servo): the **master**
+//! runs the [`Cdob`](control_core::compensation::Cdob) on the slave references it sends,
+//! evaluates the law with the *compensated* slave position and velocity (the force stays
+//! delayed), computes both sides' acceleration references, and sends its own state plus a
+//! [`SlaveReference`]: the slave's acceleration reference and the state of the master's
+//! nominal slave model it is applied from, with the sequence number. The **slave** plays the
+//! references out of a jitter buffer and applies each through its DOB *plus a PD servo
+//! (Table 4.3's K_p, K_v) from its measured state to that model state* (less the offset found
+//! when it started applying references), and echoes the sequence number of the reference its
+//! measurement reflects (`echo_seq`). It sends its position, velocity and force estimate.
+//!
+//! The servo is what makes the slave the nominal `1/s²` plant the CDOB predicts. Without it
+//! (the reference alone, as the note's minimal model has it) the EHTS slave tracked free
+//! motion at 39.7 µm aligned RMS and the soft object at 153.5 µm, worse than `none`: its static
+//! friction held it until its DOB wound up, then it lurched, and its contact force and model
+//! mismatch reached its acceleration only through a round trip and the slow re-basing. A slave
+//! integrating the references into its own model instead (no model state on the wire) tracked
+//! 1.2 µm with no jitter or loss, but every lost or late reference left it a velocity step
+//! apart from the master's model: 80 µm with them. Sending the model state removes that drift.
+//!
+//! Measured (`telehaptic-sim run --scenario deploy/scenarios/<s>.toml --compensation <m>`,
+//! 50 ms ± 5 ms, 1 % each way, 10 s, `g_c` = 1000 rad/s, `g_r` = 10 rad/s): aligned RMS error
+//! free motion / soft object / hard block, `cdob` 1.2 / 1.7 / 12.6 µm (0.4 / 0.6 / 5.9 % of the
+//! motion), `none` 5.7 / 18.7 / 98.0 µm (1.9 / 6.5 / 37 %). On the hard block the servo
+//! (0.03 kg × 10⁴ s⁻² = 300 N/m) is soft against the 5 kN/m block, so the slave lags the model
+//! while the contact force comes back one trip late. `g_r` above ~30 rad/s feeds that
+//! mismatch back through the delay (hard block 20 µm at 30, 0.52 mm at 100).
 //!
 //! The slave plays the references out of a jitter buffer, one per period, a constant
 //! [`PLAYOUT_LAG_TICKS`] behind the newest: the master's model assumes each is applied exactly
-//! once, in order.
-//!
-//! **Measured limits of this scheme with the EHTS slave** (`telehaptic-sim run`, 50 ms each
-//! way, ±5 ms, 1 %, 10 s, `g_c` = 1000 rad/s): applying the newest reference instead of the
-//! playout, with `g_r` = 2 rad/s, tracked at 1 868 µm aligned RMS in free motion, 596 µm on the
-//! soft object and 577 µm on the hard one (without jitter free motion was 8.7 µm: jitter made
-//! the slave repeat and skip references). With the playout: 541 / 294 / 219 µm at `g_r` = 2;
-//! 39.7 / 153.5 / 202.5 µm at `g_r` = 10 (the default; at 20 the hard grasp and at 40 the
-//! soft one lose stability). `none` gives 5.7 / 18.7 / 98 µm. What is left: the slave has no
-//! position loop of its own, so (1) the EHTS's static friction holds it until its DOB winds up
-//! against the small references, then it lurches; (2) its contact force reaches its own
-//! acceleration only through a whole round trip; (3) what the slave and the nominal model
-//! disagree on is corrected only through the re-basing. Keeping the force mode at the slave
-//! (the master sends only the position mode) fixed contact but drifted by millimetres in free
-//! motion. `none` is the default.
+//! once, in order. A lost one repeats the last acceleration from the model state it leads to.
 //!
 //! Both send `echo_seq` and `echo_hold_ns` (how long the echoed sample was held), from which
 //! the peer gets RTT without clock sync ([`protocol::timing`]).
@@ -50,7 +56,7 @@ use control_core::compensation::{Cdob, EchoedState};
 use control_core::passivity::{TdpaOutput, TdpaPort};
 use control_core::rig::RigSide;
 use nalgebra::SVector;
-use protocol::{Axes, SafetyFlags, Sample};
+use protocol::{Axes, SafetyFlags, Sample, SlaveReference};
 use serde::{Deserialize, Serialize};
 
 use crate::device::Device;
@@ -201,6 +207,28 @@ pub struct RemoteSeen {
     pub age_s: f64,
 }
 
+/// One reference from a `cdob` master as the slave applies it: the acceleration and the
+/// nominal model state it is applied from (what the slave's servo holds it to).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct Played {
+    acceleration_m_s2: f64,
+    model_position_m: f64,
+    model_velocity_m_s: f64,
+}
+
+impl Played {
+    /// The reference repeated one period later, its model state advanced as the master's
+    /// model advances (`v += T a; x += T v`): what replaces a lost one.
+    fn repeated(self, period_s: f64) -> Played {
+        let v = self.model_velocity_m_s + self.acceleration_m_s2 * period_s;
+        Played {
+            acceleration_m_s2: self.acceleration_m_s2,
+            model_position_m: self.model_position_m + v * period_s,
+            model_velocity_m_s: v,
+        }
+    }
+}
+
 /// The references a `cdob` slave has received, played out one per period at a constant lag
 /// behind the newest (a jitter buffer). The master's nominal model assumes every reference is
 /// applied exactly once, in order; applying "the newest one" instead repeats a reference
@@ -210,15 +238,19 @@ pub struct RemoteSeen {
 #[derive(Debug, Clone)]
 struct Playout {
     /// `(seq, reference)` by `seq % len`.
-    buffer: Box<[(u32, f64)]>,
+    buffer: Box<[(u32, Played)]>,
     /// The sequence number applied last.
     cursor: Option<u32>,
     /// The newest sequence number received.
     newest: Option<u32>,
-    /// The reference applied last (repeated when one is lost).
-    last_m_s2: f64,
+    /// The reference applied last (repeated when one is lost); `None` until one arrived in
+    /// time to be played.
+    last: Option<Played>,
+    /// The cursor was (re)placed since the last reference played: the servo re-captures.
+    resumed: bool,
     /// How far the cursor trails the newest reference (periods).
     lag: u32,
+    period_s: f64,
 }
 
 /// Playout lag at a `cdob` slave (periods): 10 ms at 10 kHz, twice the ±5 ms jitter the
@@ -226,49 +258,72 @@ struct Playout {
 pub const PLAYOUT_LAG_TICKS: u32 = 100;
 
 impl Playout {
-    fn new(lag: u32) -> Self {
+    fn new(lag: u32, period_s: f64) -> Self {
         Self {
-            buffer: vec![(u32::MAX, 0.0); (4 * lag as usize).max(64)].into_boxed_slice(),
+            buffer: vec![(u32::MAX, Played::default()); (4 * lag as usize).max(64)]
+                .into_boxed_slice(),
             cursor: None,
             newest: None,
-            last_m_s2: 0.0,
+            last: None,
+            resumed: false,
             lag,
+            period_s,
         }
     }
 
     fn reset(&mut self) {
         self.cursor = None;
         self.newest = None;
-        self.last_m_s2 = 0.0;
+        self.last = None;
+        self.resumed = false;
     }
 
-    fn receive(&mut self, seq: u32, reference_m_s2: f64) {
+    fn receive(&mut self, seq: u32, reference: Played) {
         let len = self.buffer.len();
-        self.buffer[seq as usize % len] = (seq, reference_m_s2);
+        self.buffer[seq as usize % len] = (seq, reference);
         if self.newest.is_none_or(|n| newer(seq, n)) {
             self.newest = Some(seq);
         }
     }
 
-    /// The reference for this period and its sequence number, if any arrived yet.
-    fn next(&mut self) -> Option<(u32, f64)> {
+    /// This period's reference, if one arrived in time to be played. A lost one repeats the
+    /// last acceleration, from the model state that one leads to.
+    fn next(&mut self) -> Option<PlayoutStep> {
         let newest = self.newest?;
         let behind = |c: u32| newest.wrapping_sub(c);
-        let cursor = match self.cursor {
-            None => newest.wrapping_sub(self.lag),
+        let (cursor, placed) = match self.cursor {
+            None => (newest.wrapping_sub(self.lag), true),
             Some(c) if behind(c) > 2 * self.lag && behind(c) < u32::MAX / 2 => {
-                newest.wrapping_sub(self.lag)
+                (newest.wrapping_sub(self.lag), true)
             }
-            Some(c) if c == newest => c,
-            Some(c) => c.wrapping_add(1),
+            Some(c) if c == newest => (c, false),
+            Some(c) => (c.wrapping_add(1), false),
         };
         self.cursor = Some(cursor);
+        self.resumed |= placed;
         let (seq, reference) = self.buffer[cursor as usize % self.buffer.len()];
-        if seq == cursor {
-            self.last_m_s2 = reference;
-        }
-        Some((cursor, self.last_m_s2))
+        self.last = if seq == cursor {
+            Some(reference)
+        } else {
+            self.last.map(|l| l.repeated(self.period_s))
+        };
+        let reference = self.last?;
+        Some(PlayoutStep {
+            seq: cursor,
+            reference,
+            resumed: std::mem::take(&mut self.resumed),
+        })
     }
+}
+
+/// What the playout gives one period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct PlayoutStep {
+    seq: u32,
+    reference: Played,
+    /// The playout started or jumped since the previous reference: the target is not
+    /// continuous with the last one.
+    resumed: bool,
 }
 
 /// Send times kept to turn echoes into round trips: 0.82 s at 10 kHz.
@@ -309,8 +364,12 @@ pub struct StationCore<D> {
     /// At a slave: whether the peer sends references (a `cdob` master), and their playout.
     cdob_peer: bool,
     playout: Playout,
-    /// The reference the playout gave this period.
+    /// At a `cdob` slave: the acceleration this period applies, the played reference plus
+    /// the servo towards the master's nominal model.
     played_m_s2: Option<f64>,
+    /// At a `cdob` slave: the constant offset between the master's nominal model and this
+    /// slave, captured when it starts applying references (m).
+    servo_offset_m: Option<f64>,
     /// The previous period's `now_s`, to measure the period.
     last_now_s: Option<f64>,
 }
@@ -365,8 +424,9 @@ impl<D: Device> StationCore<D> {
             sent_at_s: vec![(u32::MAX, f64::NAN); SENT_HISTORY].into_boxed_slice(),
             rtt_s: None,
             cdob_peer: false,
-            playout: Playout::new(PLAYOUT_LAG_TICKS),
+            playout: Playout::new(PLAYOUT_LAG_TICKS, channel.tdpa.period_s()),
             played_m_s2: None,
+            servo_offset_m: None,
             last_now_s: None,
         }
     }
@@ -379,6 +439,7 @@ impl<D: Device> StationCore<D> {
         self.applied_seq = None;
         self.rtt_s = None;
         self.playout.reset();
+        self.servo_offset_m = None;
         self.cdob_peer = false;
         self.tdpa.reset();
     }
@@ -416,10 +477,17 @@ impl<D: Device> StationCore<D> {
     /// playout buffer. Call it for every sample that arrived, then [`StationCore::step`].
     pub fn receive(&mut self, now_s: f64, s: &Sample) {
         if self.role == Role::Slave
-            && let Some(a) = &s.acceleration_ref
+            && let Some(r) = &s.reference
         {
             self.cdob_peer = true;
-            self.playout.receive(s.seq, first(a));
+            self.playout.receive(
+                s.seq,
+                Played {
+                    acceleration_m_s2: first(&r.acceleration),
+                    model_position_m: first(&r.position),
+                    model_velocity_m_s: first(&r.velocity),
+                },
+            );
         }
         if self.remote.is_none_or(|r| newer(s.seq, r.sample.seq)) {
             self.remote = Some(Remote {
@@ -453,7 +521,7 @@ impl<D: Device> StationCore<D> {
         } else {
             None
         };
-        self.played_m_s2 = played.map(|(_, a)| a);
+        self.played_m_s2 = played.map(|p| self.servo_to_model(&local, &p));
         // 3. The remote state the law uses.
         let received = self.received().unwrap_or(local);
         let mut remote_used = received;
@@ -527,25 +595,31 @@ impl<D: Device> StationCore<D> {
         } else {
             0.0
         };
+        self.side.applied_current_a(current);
         self.device.write_current_a(current);
         // 7. The sample for the peer.
-        let acceleration_ref = match (&mut self.cdob, a_slave) {
+        let reference = match (&mut self.cdob, a_slave) {
             (Some(cdob), Some(a)) => {
+                let (x, v) = cdob.nominal();
                 self.seq = cdob.push_reference(&SVector::<f64, 1>::new(a));
-                Some(axes1(a))
+                Some(SlaveReference {
+                    acceleration: axes1(a),
+                    position: axes1(x[0]),
+                    velocity: axes1(v[0]),
+                })
             }
             _ => None,
         };
-        let sample = self.outgoing(now_s, &local, acceleration_ref, state);
+        let sample = self.outgoing(now_s, &local, reference, state);
         self.sent_at_s[sample.seq as usize % SENT_HISTORY] = (sample.seq, now_s);
         if self.cdob.is_none() {
             self.seq = self.seq.wrapping_add(1);
         }
         // The reference this period applied is what the next measurement reflects.
         if state_applies_remote(state)
-            && let Some((seq, _)) = played
+            && let Some(p) = played
         {
-            self.applied_seq = Some(seq);
+            self.applied_seq = Some(p.seq);
         }
         PeriodOutput {
             sample,
@@ -563,6 +637,24 @@ impl<D: Device> StationCore<D> {
             cdob_round_trip_ticks,
             passivity,
         }
+    }
+
+    /// At a `cdob` slave: the played reference plus a PD servo (the hold's gains, Table 4.3)
+    /// from the slave's state to the master's nominal model at that reference, less the
+    /// offset captured when the slave started applying references. The servo is what makes
+    /// the slave the nominal plant the master's CDOB predicts: the EHTS's static friction and
+    /// the contact force no longer wait a round trip to be corrected (module docs).
+    fn servo_to_model(&mut self, local: &SideState<1>, played: &PlayoutStep) -> f64 {
+        let model = played.reference;
+        if played.resumed || !state_applies_remote(self.supervisor.state()) {
+            self.servo_offset_m = None;
+        }
+        let offset = *self
+            .servo_offset_m
+            .get_or_insert(model.model_position_m - local.position_m[0]);
+        model.acceleration_m_s2
+            + self.hold.kp_per_s2 * (model.model_position_m - offset - local.position_m[0])
+            + self.hold.kv_per_s * (model.model_velocity_m_s - local.velocity_m_s[0])
     }
 
     /// This station's acceleration reference and, at a CDOB master, the slave's. Per axis, with `R` the law's modal-to-joint map,
@@ -603,7 +695,7 @@ impl<D: Device> StationCore<D> {
         &self,
         now_s: f64,
         local: &SideState<1>,
-        acceleration_ref: Option<Axes>,
+        reference: Option<SlaveReference>,
         state: SafetyState,
     ) -> Sample {
         let (echo_seq, echo_hold_ns) = self.remote.map_or((0, 0), |r| {
@@ -628,7 +720,7 @@ impl<D: Device> StationCore<D> {
             position: axes1(local.position_m[0]),
             velocity: axes1(local.velocity_m_s[0]),
             force: axes1(local.force_n[0]),
-            acceleration_ref,
+            reference,
             energy_j: Some(axes1(self.tdpa.energy_in_j())),
             flags: SafetyFlags(flags),
         }
@@ -717,31 +809,75 @@ impl<D> StationCore<D> {
 mod tests {
     use super::*;
 
+    /// A reference whose model state encodes its sequence number, to see what was played.
+    fn reference(seq: u32) -> Played {
+        Played {
+            acceleration_m_s2: f64::from(seq),
+            model_position_m: 1e-3 * f64::from(seq),
+            model_velocity_m_s: 1e-2 * f64::from(seq),
+        }
+    }
+
     #[test]
     fn the_playout_applies_each_reference_once_in_order_at_a_constant_lag() {
-        let mut p = Playout::new(3);
+        let period_s = 1e-4;
+        let mut p = Playout::new(3, period_s);
         assert_eq!(p.next(), None, "nothing received yet");
         // A burst of five references in reverse order, then one period at a time.
         for seq in (10..15).rev() {
-            p.receive(seq, f64::from(seq));
+            p.receive(seq, reference(seq));
         }
-        // The cursor starts 3 behind the newest (14) and advances one per period.
+        // The cursor starts 3 behind the newest (14) and advances one per period; the first
+        // one played says the playout (re)started.
         let played: Vec<_> = (0..5).map(|_| p.next().unwrap()).collect();
+        let seqs: Vec<_> = played.iter().map(|s| (s.seq, s.reference)).collect();
         assert_eq!(
-            played,
-            [(11, 11.0), (12, 12.0), (13, 13.0), (14, 14.0), (14, 14.0)],
+            seqs,
+            [11, 12, 13, 14, 14].map(|s| (s, reference(s))),
             "dry at the newest: holds it"
         );
-        // A lost reference (16) repeats the last one; the cursor keeps its pace.
-        p.receive(15, 15.0);
-        p.receive(17, 17.0);
-        assert_eq!(p.next(), Some((15, 15.0)));
-        assert_eq!(p.next(), Some((16, 15.0)));
-        assert_eq!(p.next(), Some((17, 17.0)));
-        // Far behind (a stall): it jumps back to the lag instead of replaying the backlog.
-        p.receive(100, 100.0);
-        assert_eq!(p.next().unwrap().0, 97);
+        assert_eq!(
+            played.iter().map(|s| s.resumed).collect::<Vec<_>>(),
+            [true, false, false, false, false]
+        );
+        // A lost reference (16) repeats the last acceleration from the model state it leads
+        // to (v += T a; x += T v); the cursor keeps its pace.
+        p.receive(15, reference(15));
+        p.receive(17, reference(17));
+        assert_eq!(p.next().unwrap().reference, reference(15));
+        let lost = p.next().unwrap();
+        assert_eq!(lost.seq, 16);
+        let v = 0.15 + 15.0 * period_s;
+        assert_eq!(
+            lost.reference,
+            Played {
+                acceleration_m_s2: 15.0,
+                model_position_m: 0.015 + v * period_s,
+                model_velocity_m_s: v,
+            }
+        );
+        assert_eq!(p.next().unwrap().reference, reference(17));
+        // Far behind (a stall): it jumps back to the lag instead of replaying the backlog, and
+        // says so.
+        p.receive(100, reference(100));
+        let jumped = p.next().unwrap();
+        assert_eq!((jumped.seq, jumped.resumed), (97, true));
         p.reset();
         assert_eq!(p.next(), None);
+    }
+
+    #[test]
+    fn a_playout_that_starts_before_its_first_reference_plays_nothing() {
+        // The first arrival is the newest; the cursor starts `lag` behind it, where nothing
+        // was received: no reference (and no servo target) until the cursor reaches one.
+        let mut p = Playout::new(2, 1e-4);
+        p.receive(50, reference(50));
+        assert_eq!(p.next(), None);
+        assert_eq!(p.next(), None);
+        let first = p.next().unwrap();
+        assert_eq!(
+            (first.seq, first.reference, first.resumed),
+            (50, reference(50), true)
+        );
     }
 }

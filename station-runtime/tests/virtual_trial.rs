@@ -132,60 +132,96 @@ fn an_outage_puts_the_slave_in_safe_hold_and_it_rejoins_without_a_fault() {
 }
 
 #[test]
-fn cdob_with_the_slave_playout_stays_stable_and_bounded_under_jitter() {
-    // Regression bound for the slave's jitter buffer (core module docs): applying the newest
-    // reference instead tracked free motion at 1 868 µm aligned RMS (6× the amplitude) here;
-    // with the playout it is 39.7 µm (13 %). The goal (≤ 5 %, better than `none`) is
-    // not met yet, and this test does not pretend it is.
-    for environment in [RigEnvironment::Free, RigEnvironment::Soft] {
-        let mut t = trial(environment, "delay=50ms,jitter=5ms,loss=1%", 10.0, 1);
-        t.compensation = Compensation::from_name("cdob").unwrap();
-        let m = run(&t).unwrap();
-        assert!(m.stable, "{environment:?}: {m:?}");
-        assert!(
-            m.position_rms_error_aligned_m < 0.6 * m.motion_amplitude_m,
-            "{environment:?}: aligned {:.1} µm of {:.1} µm",
-            m.position_rms_error_aligned_m * 1e6,
-            m.motion_amplitude_m * 1e6
-        );
-        if environment == RigEnvironment::Free {
-            assert!(
-                m.position_rms_error_aligned_m < 0.2 * m.motion_amplitude_m,
-                "free motion: aligned {:.1} µm",
-                m.position_rms_error_aligned_m * 1e6
+fn under_fifty_ms_jitter_and_loss_cdob_tracks_within_five_percent_and_beats_none() {
+    // The matrix at 50 ms ± 5 ms, 1 % each way, three seeds: `cdob` stays stable and
+    // tracks within 5 % of the motion amplitude (delay-aligned) in free motion and on the soft
+    // object; `none` is at least 3× worse. On the hard block both are worse; `cdob` is still
+    // 3× better (measured in the core module docs).
+    for environment in [
+        RigEnvironment::Free,
+        RigEnvironment::Soft,
+        RigEnvironment::Hard,
+    ] {
+        for seed in [1, 2, 3] {
+            let base = trial(environment, "delay=50ms,jitter=5ms,loss=1%", 10.0, seed);
+            let none = run(&base).unwrap();
+            let cdob = run(&VirtualTrial {
+                compensation: Compensation::from_name("cdob").unwrap(),
+                ..base
+            })
+            .unwrap();
+            let pct =
+                |m: &TrialMetrics| 100.0 * m.position_rms_error_aligned_m / m.motion_amplitude_m;
+            let what = format!(
+                "{environment:?} seed {seed}: cdob {:.1} µm ({:.2} %), none {:.1} µm ({:.2} %)",
+                cdob.position_rms_error_aligned_m * 1e6,
+                pct(&cdob),
+                none.position_rms_error_aligned_m * 1e6,
+                pct(&none)
             );
+            assert!(cdob.stable, "{what}: {cdob:?}");
+            assert_eq!(cdob.first_fault_s, None, "{what}");
+            if environment != RigEnvironment::Hard {
+                assert!(pct(&cdob) <= 5.0, "{what}");
+            }
+            assert!(
+                none.position_rms_error_aligned_m >= 3.0 * cdob.position_rms_error_aligned_m,
+                "{what}"
+            );
+            assert!(cdob.peak_tip_force_n <= SafetyLimits::default().force_limit_n);
         }
     }
 }
 
 #[test]
-fn the_passivity_controller_turns_an_unstable_delayed_palpation_into_a_stable_one() {
-    // The probe pressing the soft gel at 50 ms ± 5 ms, 1 %: uncompensated, the grasp force
-    // grows until the supervisor's force limit ends the trial (at 0.31 s here); with the TDPA
-    // controller on, the channel's energy deficit is dissipated and nothing faults.
-    let run_probe = |controller: bool| {
-        let mut rig = RigConfig::thesis(Instrument::Probe, RigEnvironment::Soft);
-        rig.seconds = 4.0;
-        let t = VirtualTrial {
-            rig,
-            passivity: PassivityConfig {
-                controller,
-                ..PassivityConfig::default()
-            },
-            ..trial(
-                RigEnvironment::Soft,
-                "delay=50ms,jitter=5ms,loss=1%",
-                4.0,
-                1,
-            )
+fn the_passivity_controller_dissipates_an_active_force_channel() {
+    // An over-tuned force gain (K_f = 25 m/s² per N, 2.5× the rig's) makes the bilateral
+    // channel generate energy: on the soft object at 50 ms ± 5 ms, 1 %, the master's velocity
+    // limit ends the trial (0.82 s here; the gain is too high even without delay). With the TDPA
+    // controller on, the deficit its observer sees is dissipated and nothing faults. At the
+    // rig's own gain the delayed trials are stable without it (see above).
+    let run_with = |controller: bool| {
+        let mut t = trial(
+            RigEnvironment::Soft,
+            "delay=50ms,jitter=5ms,loss=1%",
+            4.0,
+            1,
+        );
+        t.rig.gains = control_core::bilateral::BilateralGains::uniform(10_000.0, 200.0, 25.0);
+        t.passivity = PassivityConfig {
+            controller,
+            ..PassivityConfig::default()
         };
         run(&t).unwrap()
     };
-    let off = run_probe(false);
+    let off = run_with(false);
     assert!(!off.stable, "{off:?}");
     assert!(off.first_fault_s.is_some(), "{off:?}");
-    let on = run_probe(true);
+    let on = run_with(true);
     assert!(on.stable, "{on:?}");
     assert_eq!((on.first_fault_s, on.slave_reason), (None, None), "{on:?}");
     assert!(on.peak_tip_force_n < SafetyLimits::default().force_limit_n);
+}
+
+#[test]
+fn a_saturated_slave_drive_is_not_mistaken_for_a_contact_force() {
+    // The probe in free motion asks the slave VCM for more than its 2 A rating (it tops out at
+    // about 7.7 mm/s of tip speed against the operator's 13 mm/s), so the station clamps the
+    // current. The observers must see the clamped current: when they saw the unclamped
+    // reference, the shortfall showed up as a 1.5 N "reaction force" within 0.17 s and the
+    // supervisor faulted the trial on the force limit with nothing touching the tip.
+    let mut rig = RigConfig::thesis(Instrument::Probe, RigEnvironment::Free);
+    rig.seconds = 3.0;
+    let m = run(&VirtualTrial {
+        rig,
+        ..trial(RigEnvironment::Free, "", 3.0, 1)
+    })
+    .unwrap();
+    assert!(
+        m.position_rms_error_aligned_m > 0.1 * m.motion_amplitude_m,
+        "the drive saturates and the slave falls behind: {m:?}"
+    );
+    assert_eq!((m.first_fault_s, m.slave_reason), (None, None), "{m:?}");
+    assert!(m.stable, "{m:?}");
+    assert!(m.force_rms_error_n < 0.05, "{m:?}");
 }

@@ -1,6 +1,7 @@
 //! Live trials between real station processes over Zenoh on loopback (own ports, so they do
 //! not collide with stations a person is running on the defaults): a nominal trial with its
-//! recordings and status, a refused handshake, a killed and restarted master, and a cut link.
+//! recordings and status, a refused handshake, a killed and restarted master, a cut link, the
+//! live twin of a virtual-time trial, and CDOB under 50 ms ± 5 ms, 1 % loss.
 //!
 //! The tests run one at a time: two 10 kHz stations already fill this machine's two cores.
 
@@ -40,7 +41,7 @@ fn largest_step_m(r: &Recording) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// The slave's safety transitions as `(to, reason)`.
+/// A station's recorded safety transitions as `(to, reason)`.
 fn transitions(r: &Recording) -> Vec<(String, Option<String>)> {
     r.events
         .iter()
@@ -288,24 +289,37 @@ fn cutting_the_link_holds_the_slave_within_the_watchdog_and_reconnecting_resumes
     );
 }
 
-#[test]
-fn a_live_trial_and_its_virtual_time_twin_agree_on_tracking() {
-    let _serial = serial();
-    let pair = StationPair::new("live-twin");
-    let scenario = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../deploy/scenarios/forceps-soft.toml");
+/// The forceps-soft scenario file.
+fn forceps_soft() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/scenarios/forceps-soft.toml")
+}
+
+/// Runs `scenario` live (the slave a second longer than the master's `seconds`) with `args`
+/// for both stations; returns the master's summary and the trial's tracking metrics from the
+/// two recordings, and the virtual-time trial the scenario describes.
+fn live_trial(
+    pair: &StationPair,
+    scenario: &std::path::Path,
+    seconds: u32,
+    args: &[&str],
+) -> (
+    serde_json::Value,
+    serde_json::Value,
+    station_runtime::metrics::TrackingMetrics,
+    station_runtime::sim::VirtualTrial,
+) {
     let scenario_arg = scenario.to_str().unwrap();
-    // No impairment: the live link's own latency is what the twin models.
-    let common = ["--scenario", scenario_arg, "--impair", ""];
+    let common = [&["--scenario", scenario_arg][..], args].concat();
+    let (slave_s, master_s) = ((seconds + 1).to_string(), seconds.to_string());
     let slave = pair
-        .slave(&[&common[..], &["--seconds", "6"]].concat())
+        .slave(&[&common[..], &["--seconds", &slave_s]].concat())
         .spawn()
         .expect("slave-station");
     let master = pair
-        .master(&[&common[..], &["--seconds", "5"]].concat())
+        .master(&[&common[..], &["--seconds", &master_s]].concat())
         .spawn()
         .expect("master-station");
-    let (m, _s) = (
+    let (m, s) = (
         summary("master", &wait(master)),
         summary("slave", &wait(slave)),
     );
@@ -313,13 +327,9 @@ fn a_live_trial_and_its_virtual_time_twin_agree_on_tracking() {
         read_recording(&recordings(&pair.dir, "master")[0]).unwrap(),
         read_recording(&recordings(&pair.dir, "slave")[0]).unwrap(),
     );
-    // The twin: the same scenario in virtual time over a link with the live one-way latency.
-    let one_way_ms = m["rtt_p50_us"].as_f64().unwrap() / 2e3;
-    let mut s = station_runtime::scenario::Scenario::from_file(&scenario).unwrap();
-    s.impairment = format!("delay={one_way_ms:.3}ms");
-    s.seconds = 5.0;
-    let trial = s.virtual_trial().unwrap();
-    let twin = station_runtime::sim::run(&trial).unwrap();
+    let mut sc = station_runtime::scenario::Scenario::from_file(scenario).unwrap();
+    sc.seconds = f64::from(seconds);
+    let trial = sc.virtual_trial().unwrap();
     let scaling = station_runtime::core::simulated_cores(
         &trial.rig,
         trial.compensation,
@@ -332,6 +342,53 @@ fn a_live_trial_and_its_virtual_time_twin_agree_on_tracking() {
     let live =
         station_runtime::metrics::from_recordings(&rm, &rs, scaling.alpha, scaling.beta, 1.0)
             .unwrap();
+    (m, s, live, trial)
+}
+
+#[test]
+fn a_live_cdob_trial_under_fifty_ms_jitter_and_loss_tracks_within_five_percent() {
+    // The confirmation of the virtual-time matrix (station-runtime/tests/virtual_trial.rs):
+    // the soft grasp at the scenario's 50 ms ± 5 ms, 1 % each way, with CDOB, live.
+    let _serial = serial();
+    let pair = StationPair::new("live-cdob");
+    let (m, s, live, trial) = live_trial(&pair, &forceps_soft(), 5, &["--compensation", "cdob"]);
+    for (name, v) in [("master", &m), ("slave", &s)] {
+        assert_eq!(v["sessions"].as_u64(), Some(1), "{name}: {v}");
+        assert_ne!(v["state"].as_str(), Some("faulted"), "{name}: {v}");
+        let r = read_recording(&recordings(&pair.dir, name)[0]).unwrap();
+        let t = transitions(&r);
+        assert!(!t.iter().any(|(to, _)| to == "faulted"), "{name}: {t:?}");
+    }
+    let none = station_runtime::sim::run(&trial).unwrap();
+    assert_eq!(
+        trial.compensation.name(),
+        "none",
+        "the scenario's own method"
+    );
+    let what = format!(
+        "live cdob aligned {:.2} µm of {:.1} µm; virtual none {:.2} µm",
+        live.aligned_rms_m * 1e6,
+        live.amplitude_m * 1e6,
+        none.position_rms_error_aligned_m * 1e6
+    );
+    assert!(live.aligned_rms_m <= 0.05 * live.amplitude_m, "{what}");
+    assert!(
+        2.0 * live.aligned_rms_m < none.position_rms_error_aligned_m,
+        "{what}"
+    );
+    println!("{what}");
+}
+
+#[test]
+fn a_live_trial_and_its_virtual_time_twin_agree_on_tracking() {
+    let _serial = serial();
+    let pair = StationPair::new("live-twin");
+    // No impairment: the live link's own latency is what the twin models.
+    let (m, _s, live, mut trial) = live_trial(&pair, &forceps_soft(), 5, &["--impair", ""]);
+    // The twin: the same scenario in virtual time over a link with the live one-way latency.
+    let one_way_ms = m["rtt_p50_us"].as_f64().unwrap() / 2e3;
+    trial.impairment = format!("delay={one_way_ms:.3}ms").parse().unwrap();
+    let twin = station_runtime::sim::run(&trial).unwrap();
     let tolerance = (0.1 * twin.position_rms_error_aligned_m).max(0.01 * twin.motion_amplitude_m);
     assert!(
         (live.aligned_rms_m - twin.position_rms_error_aligned_m).abs() <= tolerance,
