@@ -92,18 +92,26 @@ fn bilateral_step(c: &mut Criterion) {
         ModalRealization::Oblique,
     )
     .expect("valid");
-    for axes in [1_usize, 3] {
+    // The nominal period (NaN: the observers' nominal discretisation) is the baseline for the
+    // measured periods of a live loop (interpolated between two exact discretisations).
+    let measured_s = [1.0e-4, 1.37e-4, 0.6e-4, 3.1e-4];
+    for (axes, label, periods) in [
+        (1_usize, "", &[f64::NAN][..]),
+        (3, "", &[f64::NAN][..]),
+        (1, "/measured-period", &measured_s[..]),
+    ] {
         let mut masters: Vec<_> = (0..axes).map(|_| side(master_nominal)).collect();
         let mut slaves: Vec<_> = (0..axes).map(|_| side(slave_nominal)).collect();
         let mut k = 0_u32;
-        c.bench_function(&format!("bilateral/oblique/{axes}-dof"), |b| {
+        c.bench_function(&format!("bilateral/oblique/{axes}-dof{label}"), |b| {
             b.iter(|| {
                 k = k.wrapping_add(1);
                 let q = 1.0e-6 * f64::from(k % 1000);
+                let period_s = periods[k as usize % periods.len()];
                 let mut out = 0.0;
                 for (m, s) in masters.iter_mut().zip(slaves.iter_mut()) {
-                    let ms = m.sense(black_box(q));
-                    let ss = s.sense(black_box(0.5 * q));
+                    let ms = m.sense(black_box(q), black_box(period_s));
+                    let ss = s.sense(black_box(0.5 * q), black_box(period_s));
                     out += m.actuate(law.acceleration_reference(Role::Master, &ms, &ss)[0]);
                     out += s.actuate(law.acceleration_reference(Role::Slave, &ss, &ms)[0]);
                 }

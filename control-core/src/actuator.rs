@@ -404,6 +404,13 @@ pub struct ActuatorState {
     pub reaction_force: f64,
 }
 
+/// The longest gap [`SimulatedActuator::advance_over`] simulates, in control periods.
+pub const MAX_ADVANCE_PERIODS: f64 = 100.0;
+/// A period within this fraction of the nominal one is the nominal one.
+const NOMINAL_TOLERANCE: f64 = 1e-9;
+/// The most RK4 sub-steps [`SimulatedActuator::advance_over`] takes.
+pub const MAX_ADVANCE_SUBSTEPS: u32 = 200;
+
 /// A 1-DoF actuator simulated from its physical model.
 #[derive(Debug, Clone)]
 pub struct SimulatedActuator {
@@ -505,11 +512,60 @@ impl SimulatedActuator {
     /// Advances one control period with the current reference `current_ref_a` held, in contact
     /// with `env`.
     pub fn advance<E: Environment + ?Sized>(&mut self, current_ref_a: f64, env: &mut E) {
-        for _ in 0..self.substeps {
+        self.integrate(
+            current_ref_a,
+            env,
+            self.substeps,
+            self.substep_s,
+            self.current_decay,
+        );
+    }
+
+    /// Advances `elapsed_s` instead of one control period, with the current reference
+    /// `current_ref_a` held: what a real plant does over a live loop's measured period (a late
+    /// period is longer). Sub-steps are no longer than the nominal ones, up to
+    /// [`MAX_ADVANCE_SUBSTEPS`]; a gap longer than [`MAX_ADVANCE_PERIODS`] periods is
+    /// simulated as that many (the supervisor's watchdog has long acted by then). A
+    /// non-finite or non-positive `elapsed_s` advances nothing.
+    pub fn advance_over<E: Environment + ?Sized>(
+        &mut self,
+        current_ref_a: f64,
+        env: &mut E,
+        elapsed_s: f64,
+    ) {
+        let period_s = self.substep_s * f64::from(self.substeps);
+        if !(elapsed_s.is_finite() && elapsed_s > 0.0) {
+            return;
+        }
+        // A virtual clock's period differs from the nominal one by rounding only.
+        if (elapsed_s - period_s).abs() <= NOMINAL_TOLERANCE * period_s {
+            return self.advance(current_ref_a, env);
+        }
+        let elapsed_s = elapsed_s.min(MAX_ADVANCE_PERIODS * period_s);
+        let n = ((elapsed_s / self.substep_s - NOMINAL_TOLERANCE).ceil() as u32)
+            .clamp(1, MAX_ADVANCE_SUBSTEPS);
+        let h = elapsed_s / f64::from(n);
+        let decay = if self.params.current_time_constant_s > 0.0 {
+            (-h / self.params.current_time_constant_s).exp()
+        } else {
+            0.0
+        };
+        self.integrate(current_ref_a, env, n, h, decay);
+    }
+
+    fn integrate<E: Environment + ?Sized>(
+        &mut self,
+        current_ref_a: f64,
+        env: &mut E,
+        substeps: u32,
+        h: f64,
+        current_decay: f64,
+    ) {
+        for _ in 0..substeps {
             // Current minor loop (Eq. 2.2), exact for a held reference.
             self.state.current_a =
-                current_ref_a + (self.state.current_a - current_ref_a) * self.current_decay;
-            self.substep(env);
+                current_ref_a + (self.state.current_a - current_ref_a) * current_decay;
+            self.substep(env, h);
         }
         self.state.reaction_force = env.reaction_force(self.state.position, self.state.velocity);
     }
@@ -521,8 +577,7 @@ impl SimulatedActuator {
     }
 
     /// One RK4 sub-step of `M q̈ = K_t I_a − f_load` with stick–slip Coulomb friction.
-    fn substep<E: Environment + ?Sized>(&mut self, env: &mut E) {
-        let h = self.substep_s;
+    fn substep<E: Environment + ?Sized>(&mut self, env: &mut E, h: f64) {
         let drive = self.force_constant * self.state.current_a;
         let (q, v) = (self.state.position, self.state.velocity);
         let direction = if v != 0.0 {
@@ -577,6 +632,34 @@ mod tests {
             0.0,
         )
         .unwrap()
+    }
+
+    #[test]
+    fn advancing_over_measured_periods_follows_the_closed_form() {
+        // A frictionless 0.5 kg, 33 N/A motor at 0.2 A accelerates at 13.2 m/s²: after
+        // irregular periods summing to t it is at a t²/2 (RK4 is exact for it), the same as
+        // after nominal ones; a non-finite or non-positive period advances nothing, and a
+        // stall is simulated as at most 100 periods.
+        let accel = 33.0 * 0.2 / 0.5;
+        let t = SamplePeriod::THESIS.as_secs();
+        let mut a = actuator(ActuatorParams::linear(0.5, 33.0));
+        let periods = [1.0, 1.37, 0.6, 3.1, 1.0 + 1e-12, 0.25];
+        for p in periods {
+            a.advance_over(0.2, &mut FreeSpace, p * t);
+        }
+        a.advance_over(0.2, &mut FreeSpace, f64::NAN);
+        a.advance_over(0.2, &mut FreeSpace, -t);
+        let elapsed: f64 = periods.iter().sum::<f64>() * t;
+        let s = a.state();
+        assert!(
+            (s.position - 0.5 * accel * elapsed * elapsed).abs() < 1e-15,
+            "{s:?}"
+        );
+        assert!((s.velocity - accel * elapsed).abs() < 1e-12, "{s:?}");
+        let mut stalled = actuator(ActuatorParams::linear(0.5, 33.0));
+        stalled.advance_over(0.2, &mut FreeSpace, 1.0);
+        let capped = MAX_ADVANCE_PERIODS * t;
+        assert!((stalled.state().velocity - accel * capped).abs() < 1e-12);
     }
 
     #[test]

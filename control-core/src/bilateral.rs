@@ -334,15 +334,21 @@ impl<D: DisturbanceObserver, R: DisturbanceObserver> BilateralSide<D, R> {
     }
 
     /// Runs the observers on the position measured now: position, velocity (DOB) and external
-    /// force (`−` the RFOB's load estimate).
+    /// force (`−` the RFOB's load estimate). `period_s` is the time since the previous
+    /// measurement as measured (a late period is longer; the observers integrate over it), or
+    /// `f64::NAN` for the nominal period.
     #[inline]
-    pub fn sense(&mut self, measured_position_m: f64) -> SideState<1> {
+    pub fn sense(&mut self, measured_position_m: f64, period_s: f64) -> SideState<1> {
         let nominal = self.acceleration.nominal();
         let feedforward_a = self.feedforward_n / nominal.force_constant_n_per_a;
-        let d = self
-            .dob
-            .update(self.current_ref_a - feedforward_a, measured_position_m);
-        let r = self.rfob.update(self.current_ref_a, measured_position_m);
+        let d = self.dob.update_over(
+            self.current_ref_a - feedforward_a,
+            measured_position_m,
+            period_s,
+        );
+        let r = self
+            .rfob
+            .update_over(self.current_ref_a, measured_position_m, period_s);
         self.disturbance_n = d.disturbance_n;
         self.velocity_m_s = d.velocity_m_s;
         SideState {

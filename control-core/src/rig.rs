@@ -324,8 +324,8 @@ pub fn run_rig(config: &RigConfig) -> Result<(RigMetrics, Vec<RigSample>), Desig
     let mut last_master_velocity = 0.0;
     for k in 0..steps {
         let t = k as f64 * dt;
-        let m = master.sense(master_plant.measure_position());
-        let s = slave.sense(slave_plant.measure_position());
+        let m = master.sense(master_plant.measure_position(), f64::NAN);
+        let s = slave.sense(slave_plant.measure_position(), f64::NAN);
         let interference =
             law.interference_force_n(MASTER.inertia_kg) * law.modal_references(&m, &s).0[0];
         let i_m = master.actuate(law.acceleration_reference(Role::Master, &m, &s)[0]);

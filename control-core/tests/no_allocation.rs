@@ -137,8 +137,8 @@ fn control_steps_bilateral_laws_and_plant_simulation_do_not_allocate() {
         plant.advance(full.step(q, cmd), &mut env);
     }
     for k in 0..20_000 {
-        let m = master.sense(plant.measure_position());
-        let s = slave.sense(1e-3 * f64::from(k % 3));
+        let m = master.sense(plant.measure_position(), 1.2e-4);
+        let s = slave.sense(1e-3 * f64::from(k % 3), 0.9e-4);
         let i_m = master.actuate(law.acceleration_reference(Role::Master, &m, &s)[0]);
         let i_s = slave.actuate(law.acceleration_reference(Role::Slave, &s, &m)[0]);
         operator.set_time(f64::from(k) * 1e-4);

@@ -9,7 +9,7 @@
 //! estimate. Nothing compensates the delay.
 //!
 //! With **`cdob`** (research note §1.4, Option A, plus a slave-side servo): the **master**
-//! runs the [`Cdob`](control_core::compensation::Cdob) on the slave references it sends,
+//! runs the [`Cdob`] on the slave references it sends,
 //! evaluates the law with the *compensated* slave position and velocity (the force stays
 //! delayed), computes both sides' acceleration references, and sends its own state plus a
 //! [`SlaveReference`]: the slave's acceleration reference and the state of the master's
@@ -42,6 +42,16 @@
 //!
 //! Both send `echo_seq` and `echo_hold_ns` (how long the echoed sample was held), from which
 //! the peer gets RTT without clock sync ([`protocol::timing`]).
+//!
+//! ## Time
+//! Each period runs over the period *measured* since the last one (`now_s` differences): the
+//! loop wakes on absolute deadlines, so periods average the nominal 0.1 ms, but a late wake-up
+//! makes one longer and the next shorter. A simulated device integrates its plant over the
+//! measured period ([`Device::elapse`]; hardware moves on its own), the DOB and RFOB
+//! integrate over it (their exact discretisation, interpolated from a table,
+//! [`control_core::observer::DiscreteObserver::update_over`]), and so does the TDPA. The law's
+//! gains are continuous-time and need no period; the CDOB's nominal model counts references,
+//! one per period, as the slave applies them. In virtual time every period is nominal.
 //!
 //! ## Safety, in the loop
 //! The [`Supervisor`] sees every period's measurement, force estimate and prospective command
@@ -508,9 +518,13 @@ impl<D: Device> StationCore<D> {
     /// last period (if any; or `None` after handing every arrival to [`StationCore::receive`])
     /// and the e-stop flag.
     pub fn step(&mut self, now_s: f64, arrived: Option<&Sample>, e_stop: bool) -> PeriodOutput {
-        // 1. Sense.
+        // 1. Sense, over the period measured since the last one (a late period is longer; a
+        // simulated device integrates its plant over it, the observers too).
+        let measured_period_s = self.last_now_s.map_or(f64::NAN, |t| now_s - t);
+        self.last_now_s = Some(now_s);
+        self.device.elapse(measured_period_s);
         let q = self.device.read_position_m();
-        let local = self.side.sense(q);
+        let local = self.side.sense(q, measured_period_s);
         // 2. Newest remote sample (stale and duplicate sequence numbers are ignored).
         if let Some(s) = arrived {
             self.receive(now_s, s);
@@ -549,10 +563,7 @@ impl<D: Device> StationCore<D> {
             Role::Master => 0.0,
         };
         // 5a. The passivity observer on this port, integrating over the measured period (a late
-        // period carries more energy); its controller damps while the law runs. The observers
-        // keep their exact discretisation for the nominal period.
-        let measured_period_s = self.last_now_s.map_or(f64::NAN, |t| now_s - t);
-        self.last_now_s = Some(now_s);
+        // period carries more energy); its controller damps while the law runs.
         let passivity = self.tdpa.step(
             local.force_n[0],
             local.velocity_m_s[0],
@@ -767,7 +778,7 @@ pub fn simulated_cores(
     let tdpa = TdpaPort::new(dt, passivity.controller, passivity.max_damping_n_s_m)?;
     let master = StationCore::new(
         Role::Master,
-        SimulatedMaster::new(parts.master_plant, parts.operator, dt),
+        SimulatedMaster::new(parts.master_plant, parts.operator),
         parts.master,
         parts.law,
         Supervisor::new(limits)?,

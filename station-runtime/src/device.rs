@@ -14,9 +14,15 @@ use control_core::rig::TipEnvironment;
 pub trait Device {
     /// The position sensor now (m).
     fn read_position_m(&mut self) -> f64;
-    /// Applies the current reference (A) until the next write. A simulated device advances its
-    /// plant by one period here.
+    /// Applies the current reference (A) until the next write.
     fn write_current_a(&mut self, current_a: f64);
+    /// `elapsed_s` have passed since the last write, as the loop measured them (a late period
+    /// is longer): a simulated device integrates its plant over them with the current written
+    /// last, so that live loops sample it as irregularly as they would sample hardware.
+    /// Hardware moves on its own: the default does nothing.
+    fn elapse(&mut self, elapsed_s: f64) {
+        let _ = elapsed_s;
+    }
     /// The largest current the amplifier may be commanded (A); the station clamps to it.
     fn max_current_a(&self) -> f64;
     /// What only a simulation knows (true position, true contact force), for recordings and
@@ -40,20 +46,20 @@ pub struct SimulatedTruth {
 pub struct SimulatedMaster {
     plant: SimulatedActuator,
     operator: VirtualOperator,
-    period_s: f64,
+    current_a: f64,
     time_s: f64,
     last_velocity_m_s: f64,
     hand_force_n: f64,
 }
 
 impl SimulatedMaster {
-    /// The master `plant` moved by `operator`, stepped every `period_s`.
+    /// The master `plant` moved by `operator`.
     #[must_use]
-    pub fn new(plant: SimulatedActuator, operator: VirtualOperator, period_s: f64) -> Self {
+    pub fn new(plant: SimulatedActuator, operator: VirtualOperator) -> Self {
         Self {
             plant,
             operator,
-            period_s,
+            current_a: 0.0,
             time_s: 0.0,
             last_velocity_m_s: 0.0,
             hand_force_n: 0.0,
@@ -86,11 +92,19 @@ impl Device for SimulatedMaster {
     }
 
     fn write_current_a(&mut self, current_a: f64) {
+        self.current_a = current_a;
+    }
+
+    fn elapse(&mut self, elapsed_s: f64) {
+        if !(elapsed_s.is_finite() && elapsed_s > 0.0) {
+            return;
+        }
         self.operator.set_time(self.time_s);
-        self.plant.advance(current_a, &mut self.operator);
-        self.time_s += self.period_s;
+        self.plant
+            .advance_over(self.current_a, &mut self.operator, elapsed_s);
+        self.time_s += elapsed_s;
         let s = self.plant.state();
-        let accel = (s.velocity - self.last_velocity_m_s) / self.period_s;
+        let accel = (s.velocity - self.last_velocity_m_s) / elapsed_s;
         self.last_velocity_m_s = s.velocity;
         self.hand_force_n =
             self.operator.actuation_force_n(s.position, s.velocity) - self.operator.mass_kg * accel;
@@ -114,13 +128,19 @@ pub struct SimulatedSlave {
     plant: SimulatedActuator,
     load: EhtsLoad<TipEnvironment>,
     gamma: f64,
+    current_a: f64,
 }
 
 impl SimulatedSlave {
     /// The slave `plant` driving `load` with tip ratio `gamma`.
     #[must_use]
     pub fn new(plant: SimulatedActuator, load: EhtsLoad<TipEnvironment>, gamma: f64) -> Self {
-        Self { plant, load, gamma }
+        Self {
+            plant,
+            load,
+            gamma,
+            current_a: 0.0,
+        }
     }
 
     /// The true position (m, actuator side), for metrics.
@@ -144,7 +164,12 @@ impl Device for SimulatedSlave {
     }
 
     fn write_current_a(&mut self, current_a: f64) {
-        self.plant.advance(current_a, &mut self.load);
+        self.current_a = current_a;
+    }
+
+    fn elapse(&mut self, elapsed_s: f64) {
+        self.plant
+            .advance_over(self.current_a, &mut self.load, elapsed_s);
     }
 
     fn max_current_a(&self) -> f64 {
