@@ -76,6 +76,22 @@ impl TdpaPort {
         })
     }
 
+    /// Bounds the controller's damping for a device of nominal inertia `inertia_kg`: a damping
+    /// `b` applied over a period `T` scales the velocity by `1 − bT/M`, which overshoots past
+    /// zero (and for `bT/M > 2` grows) once `b > M/T`. The bound becomes `min(b_max, M/T)`:
+    /// 300 N·s/m for Table 4.3's 0.03 kg slave VCM at 10 kHz.
+    pub fn bound_damping_for_inertia(&mut self, inertia_kg: f64) {
+        if inertia_kg.is_finite() && inertia_kg > 0.0 {
+            self.max_damping_n_s_m = self.max_damping_n_s_m.min(inertia_kg / self.period_s);
+        }
+    }
+
+    /// The largest damping the controller may apply (N·s/m).
+    #[must_use]
+    pub fn max_damping_n_s_m(&self) -> f64 {
+        self.max_damping_n_s_m
+    }
+
     /// Energy that entered at this port so far (J): what the sample carries to the peer.
     #[must_use]
     pub fn energy_in_j(&self) -> f64 {
@@ -153,6 +169,20 @@ mod tests {
     use super::*;
 
     const T: f64 = 1e-4;
+
+    #[test]
+    fn the_damping_bound_keeps_the_damped_velocity_from_overshooting() {
+        // 500 N·s/m on a 0.03 kg device at 10 kHz would scale its velocity by 1 − 1.67 per
+        // period; the bound is M/T = 300 N·s/m (velocity to zero in one period, no further).
+        let mut port = TdpaPort::new(1e-4, true, 500.0).unwrap();
+        port.bound_damping_for_inertia(0.03);
+        assert!((port.max_damping_n_s_m() - 300.0).abs() < 1e-9);
+        let mut heavy = TdpaPort::new(1e-4, true, 50.0).unwrap();
+        heavy.bound_damping_for_inertia(0.5);
+        assert_eq!(heavy.max_damping_n_s_m(), 50.0, "a smaller bound stays");
+        heavy.bound_damping_for_inertia(f64::NAN);
+        assert_eq!(heavy.max_damping_n_s_m(), 50.0, "no inertia, no change");
+    }
 
     #[test]
     fn energy_in_integrates_positive_power_exactly() {

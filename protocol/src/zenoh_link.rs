@@ -53,6 +53,11 @@ pub unsafe fn use_station_runtime() {
     }
 }
 
+/// Where the slave station listens by default (loopback).
+pub const DEFAULT_SLAVE_ENDPOINT: &str = "tcp/127.0.0.1:7447";
+/// Where the master station listens by default (loopback); it connects to the slave's.
+pub const DEFAULT_MASTER_ENDPOINT: &str = "tcp/127.0.0.1:7448";
+
 /// How a station joins Zenoh.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -414,8 +414,11 @@ impl<D: Device> StationCore<D> {
         law: ModalBilateral<1>,
         supervisor: Supervisor,
         hold: HoldGains,
-        channel: ChannelCompensators,
+        mut channel: ChannelCompensators,
     ) -> Self {
+        channel
+            .tdpa
+            .bound_damping_for_inertia(side.nominal().inertia_kg);
         Self {
             role,
             device,

@@ -22,10 +22,7 @@ use crate::live::{LiveOptions, LiveSummary, RecordingTarget, role_name, run_live
 use crate::rt::RealtimeConfig;
 use crate::scenario::Scenario;
 
-/// Where the slave listens by default.
-pub const DEFAULT_SLAVE_ENDPOINT: &str = "tcp/127.0.0.1:7447";
-/// Where the master listens by default.
-pub const DEFAULT_MASTER_ENDPOINT: &str = "tcp/127.0.0.1:7448";
+pub use protocol::zenoh_link::{DEFAULT_MASTER_ENDPOINT, DEFAULT_SLAVE_ENDPOINT};
 
 /// Where and how a station runs (TOML, `--config`).
 #[derive(Debug, Clone, PartialEq, Default, Deserialize)]

@@ -1,0 +1,82 @@
+//! `web-status`: the status service (see the library docs).
+//!
+//! ```sh
+//! web-status                       # 127.0.0.1:8080, Zenoh peer to the stations' loopback defaults
+//! web-status --listen 0.0.0.0:9000 --config deploy/configs/web-status.toml
+//! ```
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use web_status::config::WebStatusConfig;
+use web_status::http::{AppState, router};
+use web_status::registry::Registry;
+
+/// Serves station health, Prometheus metrics and a JSON API, from what the stations publish
+/// over Zenoh.
+#[derive(Debug, Parser)]
+#[command(version)]
+struct Args {
+    /// The service's configuration (TOML: `listen`, `stale_after_s`, `[zenoh]`).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Overrides the configuration's listen address.
+    #[arg(long)]
+    listen: Option<SocketAddr>,
+    /// Logs as JSON lines; `RUST_LOG` filters.
+    #[arg(long)]
+    log_json: bool,
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .expect("a SIGTERM handler");
+    tokio::select! {
+        _ = ctrl_c => {}
+        _ = term.recv() => {}
+    }
+}
+
+#[tokio::main]
+async fn main() -> Result<()> {
+    let args = Args::parse();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
+    let logs = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    if args.log_json {
+        logs.json().init();
+    } else {
+        logs.init();
+    }
+    let mut config = match &args.config {
+        Some(path) => WebStatusConfig::from_file(path).context("web-status configuration")?,
+        None => WebStatusConfig::default(),
+    };
+    if let Some(listen) = args.listen {
+        config.listen = listen;
+    }
+    let state = AppState::new(Registry::new(Duration::from_secs_f64(config.stale_after_s)));
+    let discovery = web_status::discovery::start(&config.zenoh, &state)
+        .await
+        .context("joining Zenoh")?;
+    let listener = tokio::net::TcpListener::bind(config.listen)
+        .await
+        .with_context(|| format!("listening on {}", config.listen))?;
+    tracing::info!(
+        address = %listener.local_addr()?,
+        zenoh = ?config.zenoh.connect,
+        "web-status serving"
+    );
+    axum::serve(listener, router(state))
+        .with_graceful_shutdown(shutdown_signal())
+        .await
+        .context("serving HTTP")?;
+    drop(discovery);
+    Ok(())
+}

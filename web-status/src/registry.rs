@@ -1,0 +1,367 @@
+//! What the service knows about stations and trials: pure state, updated from what arrives
+//! over Zenoh and read by the HTTP handlers, with time passed in so tests need no clock.
+//!
+//! A station is identified by its trial and role, written `<trial>.<role>` in URLs (trial
+//! names are `[a-z0-9_-]`, so the dot is unambiguous). It is **alive** while its Zenoh
+//! liveliness token is present, and **stale** when its last status is older than the
+//! configured age: a station that hangs without leaving Zenoh goes stale, one that exits
+//! loses its token at once.
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::str::FromStr;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use protocol::Role;
+use protocol::keyexpr::{KeyError, PREFIX, TrialName};
+use protocol::status::{STATUS_SCHEMA, StationStatus};
+use serde::Serialize;
+
+/// A station: its trial and role.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct StationId {
+    /// The trial.
+    pub trial: String,
+    /// The role.
+    pub role: Role,
+}
+
+/// A station id that does not parse.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum StationIdError {
+    /// Not `<trial>.<role>`.
+    #[error("a station id is `<trial>.<role>`, e.g. `default.slave`")]
+    Shape,
+    /// The trial name is invalid.
+    #[error(transparent)]
+    Trial(#[from] KeyError),
+    /// The role is neither `master` nor `slave`.
+    #[error("unknown role {0:?} (master | slave)")]
+    Role(String),
+}
+
+fn parse_role(role: &str) -> Result<Role, StationIdError> {
+    match role {
+        "master" => Ok(Role::Master),
+        "slave" => Ok(Role::Slave),
+        other => Err(StationIdError::Role(other.to_owned())),
+    }
+}
+
+impl StationId {
+    /// The station of `trial` (validated) and `role`.
+    ///
+    /// # Errors
+    /// An invalid trial name.
+    pub fn new(trial: &str, role: Role) -> Result<Self, StationIdError> {
+        Ok(Self {
+            trial: TrialName::new(trial)?.as_str().to_owned(),
+            role,
+        })
+    }
+
+    /// The station a liveliness key `telehaptic/<trial>/<role>` names.
+    ///
+    /// # Errors
+    /// Any other key.
+    pub fn from_liveliness_key(key: &str) -> Result<Self, StationIdError> {
+        let mut parts = key.split('/');
+        match (parts.next(), parts.next(), parts.next(), parts.next()) {
+            (Some(PREFIX), Some(trial), Some(role), None) => Self::new(trial, parse_role(role)?),
+            _ => Err(StationIdError::Shape),
+        }
+    }
+}
+
+impl fmt::Display for StationId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}.{}", self.trial, self.role.as_str())
+    }
+}
+
+impl FromStr for StationId {
+    type Err = StationIdError;
+    fn from_str(s: &str) -> Result<Self, StationIdError> {
+        let (trial, role) = s.rsplit_once('.').ok_or(StationIdError::Shape)?;
+        Self::new(trial, parse_role(role)?)
+    }
+}
+
+/// A status document that was not accepted.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StatusError {
+    /// Another schema version.
+    #[error("status schema {got}, this service reads {STATUS_SCHEMA}")]
+    Schema {
+        /// What the document says.
+        got: u32,
+    },
+    /// The trial name is invalid.
+    #[error(transparent)]
+    Id(#[from] StationIdError),
+}
+
+/// One station as last heard.
+#[derive(Debug, Clone)]
+struct Entry {
+    status: Option<StationStatus>,
+    alive: bool,
+    first_seen: SystemTime,
+    last_heard: Instant,
+    last_heard_wall: SystemTime,
+    statuses: u64,
+}
+
+/// The registry of every station heard of.
+#[derive(Debug, Clone)]
+pub struct Registry {
+    stations: BTreeMap<StationId, Entry>,
+    stale_after: Duration,
+    statuses_rejected: u64,
+}
+
+/// A station as the API shows it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StationView {
+    /// `<trial>.<role>`.
+    pub id: String,
+    /// The trial.
+    pub trial: String,
+    /// `master` or `slave`.
+    pub role: &'static str,
+    /// Its liveliness token is present.
+    pub alive: bool,
+    /// Its last status is older than the configured age (or none arrived).
+    pub stale: bool,
+    /// Seconds since anything was heard from it.
+    pub last_seen_age_s: f64,
+    /// When it was first heard of (Unix seconds).
+    pub first_seen_unix_s: f64,
+    /// Status documents received.
+    pub statuses_received: u64,
+    /// The last status, as the station published it.
+    pub status: Option<StationStatus>,
+}
+
+/// A trial as the API shows it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrialView {
+    /// The trial.
+    pub trial: String,
+    /// Its stations' ids.
+    pub stations: Vec<String>,
+    /// When its first station was first heard of (Unix seconds).
+    pub first_seen_unix_s: f64,
+    /// When anything was last heard from it (Unix seconds).
+    pub last_seen_unix_s: f64,
+    /// `running` while a station is alive and fresh; `faulted` if one latched a fault;
+    /// otherwise `ended`.
+    pub outcome: &'static str,
+}
+
+fn unix_s(t: SystemTime) -> f64 {
+    t.duration_since(UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
+impl Registry {
+    /// An empty registry calling a station stale after `stale_after`.
+    #[must_use]
+    pub fn new(stale_after: Duration) -> Self {
+        Self {
+            stations: BTreeMap::new(),
+            stale_after,
+            statuses_rejected: 0,
+        }
+    }
+
+    fn entry(&mut self, id: StationId, now: Instant, wall: SystemTime) -> &mut Entry {
+        let e = self.stations.entry(id).or_insert_with(|| Entry {
+            status: None,
+            alive: false,
+            first_seen: wall,
+            last_heard: now,
+            last_heard_wall: wall,
+            statuses: 0,
+        });
+        e.last_heard = now;
+        e.last_heard_wall = wall;
+        e
+    }
+
+    /// A status document arrived at `now` (`wall` on the wall clock).
+    ///
+    /// # Errors
+    /// Another schema version or an invalid trial name: the document is dropped and counted.
+    pub fn on_status(
+        &mut self,
+        now: Instant,
+        wall: SystemTime,
+        status: StationStatus,
+    ) -> Result<(), StatusError> {
+        let accepted = if status.schema == STATUS_SCHEMA {
+            StationId::new(&status.trial, status.role).map_err(StatusError::from)
+        } else {
+            Err(StatusError::Schema { got: status.schema })
+        };
+        let id = accepted.inspect_err(|_| self.statuses_rejected += 1)?;
+        let e = self.entry(id, now, wall);
+        e.status = Some(status);
+        e.statuses += 1;
+        Ok(())
+    }
+
+    /// A station's liveliness token appeared (`alive`) or went away.
+    pub fn on_liveliness(&mut self, now: Instant, wall: SystemTime, id: StationId, alive: bool) {
+        self.entry(id, now, wall).alive = alive;
+    }
+
+    /// A document on a status key that is not a status (too large, not UTF-8, not JSON of
+    /// the schema): counted with the rejected ones.
+    pub fn on_malformed(&mut self) {
+        self.statuses_rejected += 1;
+    }
+
+    /// Status documents dropped so far.
+    #[must_use]
+    pub fn statuses_rejected(&self) -> u64 {
+        self.statuses_rejected
+    }
+
+    fn view(&self, now: Instant, id: &StationId, e: &Entry) -> StationView {
+        let age = now.saturating_duration_since(e.last_heard);
+        StationView {
+            id: id.to_string(),
+            trial: id.trial.clone(),
+            role: id.role.as_str(),
+            alive: e.alive,
+            stale: e.status.is_none() || age > self.stale_after,
+            last_seen_age_s: age.as_secs_f64(),
+            first_seen_unix_s: unix_s(e.first_seen),
+            statuses_received: e.statuses,
+            status: e.status.clone(),
+        }
+    }
+
+    /// Every station, by id.
+    #[must_use]
+    pub fn stations(&self, now: Instant) -> Vec<StationView> {
+        self.stations
+            .iter()
+            .map(|(id, e)| self.view(now, id, e))
+            .collect()
+    }
+
+    /// One station.
+    #[must_use]
+    pub fn station(&self, now: Instant, id: &StationId) -> Option<StationView> {
+        self.stations.get(id).map(|e| self.view(now, id, e))
+    }
+
+    /// Every trial, by name.
+    #[must_use]
+    pub fn trials(&self, now: Instant) -> Vec<TrialView> {
+        let mut trials: BTreeMap<&str, TrialView> = BTreeMap::new();
+        for (id, e) in &self.stations {
+            let v = self.view(now, id, e);
+            let t = trials.entry(&id.trial).or_insert_with(|| TrialView {
+                trial: id.trial.clone(),
+                stations: Vec::new(),
+                first_seen_unix_s: f64::INFINITY,
+                last_seen_unix_s: 0.0,
+                outcome: "ended",
+            });
+            t.stations.push(v.id);
+            t.first_seen_unix_s = t.first_seen_unix_s.min(unix_s(e.first_seen));
+            t.last_seen_unix_s = t.last_seen_unix_s.max(unix_s(e.last_heard_wall));
+            let faulted = e.status.as_ref().is_some_and(|s| s.state == "faulted");
+            t.outcome = match (t.outcome, faulted, v.alive && !v.stale) {
+                ("faulted", ..) | (_, true, _) => "faulted",
+                (_, _, true) | ("running", ..) => "running",
+                _ => "ended",
+            };
+        }
+        trials.into_values().collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn status(trial: &str, role: Role, state: &str) -> StationStatus {
+        StationStatus {
+            trial: trial.into(),
+            role,
+            state: state.into(),
+            ..StationStatus::example()
+        }
+    }
+
+    #[test]
+    fn station_ids_round_trip_and_refuse_what_is_not_one() {
+        let id: StationId = "live-soft.slave".parse().unwrap();
+        assert_eq!((id.trial.as_str(), id.role), ("live-soft", Role::Slave));
+        assert_eq!(id.to_string(), "live-soft.slave");
+        for bad in [
+            "../etc.slave",
+            "a.b",
+            "noslash",
+            ".master",
+            "UP.master",
+            "a.master.x",
+        ] {
+            assert!(bad.parse::<StationId>().is_err(), "{bad}");
+        }
+        let live = StationId::from_liveliness_key("telehaptic/t1/master").unwrap();
+        assert_eq!(live.to_string(), "t1.master");
+        assert!(StationId::from_liveliness_key("telehaptic/t1/master/status").is_err());
+        assert!(StationId::from_liveliness_key("other/t1/master").is_err());
+    }
+
+    #[test]
+    fn stations_go_stale_without_status_and_trials_say_how_they_ended() {
+        let t0 = Instant::now();
+        let wall = SystemTime::now();
+        let mut r = Registry::new(Duration::from_secs(2));
+        let m = StationId::new("t1", Role::Master).unwrap();
+        r.on_liveliness(t0, wall, m.clone(), true);
+        assert!(r.station(t0, &m).unwrap().stale, "alive but no status yet");
+        r.on_status(t0, wall, status("t1", Role::Master, "engaged"))
+            .unwrap();
+        r.on_status(t0, wall, status("t1", Role::Slave, "engaged"))
+            .unwrap();
+        let now = t0 + Duration::from_secs(1);
+        let v = r.station(now, &m).unwrap();
+        assert!(v.alive && !v.stale, "{v:?}");
+        assert_eq!(v.statuses_received, 1);
+        assert_eq!(r.trials(now)[0].outcome, "running");
+        assert_eq!(r.trials(now)[0].stations, ["t1.master", "t1.slave"]);
+        // Three seconds without status: stale, and the trial has ended.
+        let later = t0 + Duration::from_secs(3);
+        assert!(r.station(later, &m).unwrap().stale);
+        assert_eq!(r.trials(later)[0].outcome, "ended");
+        // A latched fault marks the trial, whatever else is true.
+        r.on_status(later, wall, status("t1", Role::Slave, "faulted"))
+            .unwrap();
+        assert_eq!(r.trials(later)[0].outcome, "faulted");
+    }
+
+    #[test]
+    fn foreign_documents_are_counted_not_kept() {
+        let mut r = Registry::new(Duration::from_secs(2));
+        let (now, wall) = (Instant::now(), SystemTime::now());
+        let mut old = status("t1", Role::Master, "idle");
+        old.schema = 1;
+        assert_eq!(
+            r.on_status(now, wall, old),
+            Err(StatusError::Schema { got: 1 })
+        );
+        assert!(
+            r.on_status(now, wall, status("Bad Name", Role::Master, "idle"))
+                .is_err()
+        );
+        assert_eq!(r.statuses_rejected(), 2);
+        assert!(r.stations(now).is_empty());
+    }
+}
