@@ -8,6 +8,7 @@ use crate::impair::ImpairmentProfile;
 use crate::message::Role;
 
 /// What a station says about itself.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StationStatus {
@@ -36,10 +37,12 @@ pub struct StationStatus {
     /// The recorder, if recording.
     pub recorder: Option<RecorderStatus>,
     /// The impairment injected on this station's receive side, if any.
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<Object>))]
     pub impairment: Option<ImpairmentProfile>,
 }
 
 /// Control-loop timing over the last status interval.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LoopStatus {
@@ -58,6 +61,7 @@ pub struct LoopStatus {
 }
 
 /// The link to the peer.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LinkStatus {
@@ -76,6 +80,7 @@ pub struct LinkStatus {
 }
 
 /// Tracking and forces over the last status interval.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrackingStatus {
@@ -92,6 +97,7 @@ pub struct TrackingStatus {
 }
 
 /// The recorder's health.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RecorderStatus {

@@ -1,10 +1,23 @@
 //! web-status against real stations over Zenoh on loopback: discovery by liveliness and
 //! status, every endpoint over HTTP, and `/metrics` read by the official Prometheus text
-//! parser (`prometheus_client` from PyPI, `tests/python/check_web_status.py`).
+//! parser (`prometheus_client` from PyPI, `tests/python/check_web_status.py`); then
+//! `schemathesis` (PyPI) runs against the OpenAPI document while the trial is still running.
 
 use std::process::{Command, Stdio};
 
 use telehaptic_tests::{StationPair, free_port, python_dir, summary, workspace_binary};
+
+/// A script the Python packages installed (their `bin` directory need not be on `PATH`).
+fn python_script(name: &str) -> std::path::PathBuf {
+    let out = Command::new("python3")
+        .args([
+            "-c",
+            "import sysconfig; print(sysconfig.get_path('scripts'))",
+        ])
+        .output()
+        .expect("python3");
+    std::path::PathBuf::from(String::from_utf8_lossy(&out.stdout).trim()).join(name)
+}
 
 #[test]
 fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
@@ -26,11 +39,11 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
         .spawn()
         .expect("web-status");
     let slave = pair
-        .slave(&["--seconds", "9", "--no-record"])
+        .slave(&["--seconds", "15", "--no-record"])
         .spawn()
         .expect("slave-station");
     let master = pair
-        .master(&["--seconds", "8", "--no-record"])
+        .master(&["--seconds", "14", "--no-record"])
         .spawn()
         .expect("master-station");
     let check = Command::new("python3")
@@ -40,6 +53,12 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
         .arg("6")
         .output()
         .expect("python3 with prometheus_client (.ci/run installs it)");
+    // The API against its own OpenAPI document, with the trial running.
+    let schemathesis = Command::new(python_script("schemathesis"))
+        .args(["run", "--max-examples", "30", "--seed", "1"])
+        .arg(format!("http://127.0.0.1:{http_port}/api/openapi.json"))
+        .output()
+        .expect("schemathesis (pip install schemathesis; .ci/run installs it)");
     let (m, s) = (
         summary("master", &master.wait_with_output().unwrap()),
         summary("slave", &slave.wait_with_output().unwrap()),
@@ -55,6 +74,11 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
         check.status.success(),
         "{report}\n{}",
         String::from_utf8_lossy(&check.stderr)
+    );
+    assert!(
+        schemathesis.status.success(),
+        "schemathesis found failures:\n{}",
+        String::from_utf8_lossy(&schemathesis.stdout)
     );
     let v: serde_json::Value = serde_json::from_str(&report).unwrap();
     assert_eq!(

@@ -8,6 +8,7 @@
 //! | `GET /api/stations` | every station heard of: alive, stale, last seen, last status |
 //! | `GET /api/stations/{id}` | one station, `id` = `<trial>.<role>` (400 if malformed, 404 if unknown) |
 //! | `GET /api/trials` | trials seen, their stations, first and last seen, outcome |
+//! | `GET /api/openapi.json` | the OpenAPI 3.1 document of these routes, derived from the served types |
 //!
 //! Handlers hold the registry's lock only to copy a snapshot out; formatting happens after.
 
@@ -22,7 +23,8 @@ use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::{Json, Router};
-use serde_json::json;
+use serde::Serialize;
+use utoipa::OpenApi;
 
 use crate::registry::{Registry, StationId, StationView, TrialView};
 
@@ -147,20 +149,58 @@ pub enum ApiError {
     NotFound(String),
 }
 
+/// An error's body.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct ErrorBody {
+    /// What went wrong.
+    pub error: String,
+}
+
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let code = match self {
             ApiError::BadRequest(_) => StatusCode::BAD_REQUEST,
             ApiError::NotFound(_) => StatusCode::NOT_FOUND,
         };
-        (code, Json(json!({ "error": self.to_string() }))).into_response()
+        (
+            code,
+            Json(ErrorBody {
+                error: self.to_string(),
+            }),
+        )
+            .into_response()
     }
 }
 
-async fn healthz() -> Json<serde_json::Value> {
-    Json(json!({ "status": "ok" }))
+/// `/healthz`'s body.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct Health {
+    /// Always `ok`.
+    pub status: String,
 }
 
+/// `/readyz`'s body.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct Ready {
+    /// Everything is up.
+    pub ready: bool,
+    /// What is not up yet, by name.
+    pub missing: Vec<String>,
+}
+
+/// The process serves requests.
+#[utoipa::path(get, path = "/healthz", responses((status = 200, body = Health)))]
+async fn healthz() -> Json<Health> {
+    Json(Health {
+        status: "ok".into(),
+    })
+}
+
+/// The Zenoh session and both subscriptions are up.
+#[utoipa::path(get, path = "/readyz", responses(
+    (status = 200, body = Ready, description = "ready"),
+    (status = 503, body = Ready, description = "not ready: `missing` names what is not up"),
+))]
 async fn readyz(State(s): State<AppState>) -> Response {
     let missing = s.readiness.missing();
     let code = if missing.is_empty() {
@@ -168,13 +208,18 @@ async fn readyz(State(s): State<AppState>) -> Response {
     } else {
         StatusCode::SERVICE_UNAVAILABLE
     };
-    (
-        code,
-        Json(json!({ "ready": missing.is_empty(), "missing": missing })),
-    )
-        .into_response()
+    let body = Ready {
+        ready: missing.is_empty(),
+        missing: missing.into_iter().map(str::to_owned).collect(),
+    };
+    (code, Json(body)).into_response()
 }
 
+/// Prometheus text format 0.0.4: every station's loop, link, safety, tracking and recorder,
+/// and this service's HTTP traffic.
+#[utoipa::path(get, path = "/metrics", responses(
+    (status = 200, body = String, content_type = "text/plain; version=0.0.4; charset=utf-8"),
+))]
 async fn metrics(State(s): State<AppState>) -> Response {
     let (stations, rejected) = s.snapshot(|r, now| (r.stations(now), r.statuses_rejected()));
     let text = crate::prometheus::render(&stations, rejected, &s.http);
@@ -188,13 +233,32 @@ async fn metrics(State(s): State<AppState>) -> Response {
         .into_response()
 }
 
+/// Every station heard of.
+#[utoipa::path(get, path = "/api/stations", responses((status = 200, body = Vec<StationView>)))]
 async fn stations(State(s): State<AppState>) -> Json<Vec<StationView>> {
     Json(s.snapshot(|r, now| r.stations(now)))
 }
 
+/// The `{id}` of a station route.
+#[derive(Debug, serde::Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Path)]
+pub struct StationPath {
+    /// `<trial>.<role>`, e.g. `default.slave` (trial names are `[a-z0-9_-]`, up to 64).
+    #[param(pattern = r"^[a-z0-9][a-z0-9_-]{0,63}\.(master|slave)$")]
+    pub id: String,
+}
+
+/// One station.
+#[utoipa::path(get, path = "/api/stations/{id}",
+    params(StationPath),
+    responses(
+        (status = 200, body = StationView),
+        (status = 400, body = ErrorBody, description = "malformed id"),
+        (status = 404, body = ErrorBody, description = "no such station"),
+    ))]
 async fn station(
     State(s): State<AppState>,
-    Path(id): Path<String>,
+    Path(StationPath { id }): Path<StationPath>,
 ) -> Result<Json<StationView>, ApiError> {
     let id: StationId = id
         .parse()
@@ -204,8 +268,28 @@ async fn station(
         .ok_or_else(|| ApiError::NotFound(format!("no station {id}")))
 }
 
+/// Every trial seen.
+#[utoipa::path(get, path = "/api/trials", responses((status = 200, body = Vec<TrialView>)))]
 async fn trials(State(s): State<AppState>) -> Json<Vec<TrialView>> {
     Json(s.snapshot(|r, now| r.trials(now)))
+}
+
+/// The service's API description.
+#[derive(OpenApi)]
+#[openapi(
+    info(
+        title = "Telehaptic web-status",
+        description = "Station health, metrics and trials, from what the stations publish over Zenoh."
+    ),
+    paths(healthz, readyz, metrics, stations, station, trials, openapi),
+    components(schemas(StationView, TrialView, ErrorBody, Health, Ready))
+)]
+pub struct ApiDoc;
+
+/// This document.
+#[utoipa::path(get, path = "/api/openapi.json", responses((status = 200, body = Object)))]
+async fn openapi() -> Json<utoipa::openapi::OpenApi> {
+    Json(ApiDoc::openapi())
 }
 
 async fn not_found() -> ApiError {
@@ -237,6 +321,7 @@ pub fn router(state: AppState) -> Router {
         .route("/api/stations", get(stations))
         .route("/api/stations/{id}", get(station))
         .route("/api/trials", get(trials))
+        .route("/api/openapi.json", get(openapi))
         .fallback(not_found)
         .layer(axum::middleware::from_fn_with_state(state.clone(), track))
         .with_state(state)
@@ -328,5 +413,36 @@ mod tests {
         );
         let (code, _) = get_json(&app, "/healthz").await;
         assert_eq!(code, StatusCode::OK);
+    }
+
+    #[tokio::test]
+    async fn the_openapi_document_describes_every_route_the_router_serves() {
+        let app = router(state_with_one_station());
+        let (code, doc) = get_json(&app, "/api/openapi.json").await;
+        assert_eq!(code, StatusCode::OK);
+        assert!(doc["openapi"].as_str().unwrap().starts_with("3."), "{doc}");
+        let paths = doc["paths"].as_object().unwrap();
+        for route in [
+            "/healthz",
+            "/readyz",
+            "/metrics",
+            "/api/stations",
+            "/api/stations/{id}",
+            "/api/trials",
+            "/api/openapi.json",
+        ] {
+            assert!(paths.contains_key(route), "{route} not documented");
+            let (code, _) = get_json(&app, &route.replace("{id}", "t9.slave")).await;
+            assert_ne!(code, StatusCode::METHOD_NOT_ALLOWED, "{route}");
+            assert!(
+                code != StatusCode::NOT_FOUND || route.contains("{id}"),
+                "{route} documented but not served"
+            );
+        }
+        // The station schema carries the status document's own schema.
+        let schemas = doc["components"]["schemas"].as_object().unwrap();
+        for name in ["StationView", "StationStatus", "LoopStatus", "ErrorBody"] {
+            assert!(schemas.contains_key(name), "{name} missing");
+        }
     }
 }

@@ -121,13 +121,14 @@ pub struct Registry {
 }
 
 /// A station as the API shows it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct StationView {
     /// `<trial>.<role>`.
     pub id: String,
     /// The trial.
     pub trial: String,
     /// `master` or `slave`.
+    #[schema(value_type = String)]
     pub role: &'static str,
     /// Its liveliness token is present.
     pub alive: bool,
@@ -144,7 +145,7 @@ pub struct StationView {
 }
 
 /// A trial as the API shows it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct TrialView {
     /// The trial.
     pub trial: String,
@@ -156,6 +157,7 @@ pub struct TrialView {
     pub last_seen_unix_s: f64,
     /// `running` while a station is alive and fresh; `faulted` if one latched a fault;
     /// otherwise `ended`.
+    #[schema(value_type = String)]
     pub outcome: &'static str,
 }
 
