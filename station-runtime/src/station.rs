@@ -432,7 +432,11 @@ mod tests {
             s.virtual_trial()
                 .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         }
-        let configs = deploy("configs");
+        // The station configs (web-status's own is checked in its crate).
+        let configs: Vec<_> = deploy("configs")
+            .into_iter()
+            .filter(|p| p.ends_with("master.toml") || p.ends_with("slave.toml"))
+            .collect();
         assert_eq!(configs.len(), 2, "{configs:?}");
         for path in configs {
             let c = StationConfig::from_file(&path).unwrap_or_else(|e| panic!("{e:#}"));
