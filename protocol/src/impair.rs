@@ -788,6 +788,11 @@ impl<L: Link, C: Clock> Link for Impaired<L, C> {
         // Status is monitoring, not the control channel: it is not impaired.
         self.inner.publish_status(status)
     }
+
+    fn try_recv_command(&mut self) -> Result<Option<Frame>, LinkError> {
+        // Operator commands come from the status service, not over the impaired peer link.
+        self.inner.try_recv_command()
+    }
 }
 
 #[cfg(test)]

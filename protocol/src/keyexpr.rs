@@ -127,8 +127,10 @@ pub enum Stream {
     State,
     /// JSON status at about 10 Hz.
     Status,
-    /// Control messages (reliable).
+    /// Control messages to the peer station (reliable).
     Control,
+    /// Operator commands to this station (e-stop, acknowledge) from a status service.
+    Command,
     /// Clock-exchange messages.
     Clock,
     /// Recordings, below `recordings/`; the rest of the key names the recording.
@@ -141,6 +143,7 @@ impl Stream {
             ["state"] => Ok(Self::State),
             ["status"] => Ok(Self::Status),
             ["control"] => Ok(Self::Control),
+            ["command"] => Ok(Self::Command),
             ["clock"] => Ok(Self::Clock),
             ["recordings", rest @ ..] if !rest.is_empty() && rest.iter().all(|s| !s.is_empty()) => {
                 Ok(Self::Recordings(rest.join("/")))
@@ -188,6 +191,7 @@ impl fmt::Display for StationKey {
             Stream::State => f.write_str("state"),
             Stream::Status => f.write_str("status"),
             Stream::Control => f.write_str("control"),
+            Stream::Command => f.write_str("command"),
             Stream::Clock => f.write_str("clock"),
             Stream::Recordings(rest) => write!(f, "recordings/{rest}"),
         }
@@ -235,6 +239,7 @@ mod tests {
             Stream::State,
             Stream::Status,
             Stream::Control,
+            Stream::Command,
             Stream::Clock,
             Stream::Recordings("2026-12-13/run-1.mcap".into()),
         ] {

@@ -14,6 +14,7 @@
 //!   timestamps every sample carries;
 //! - [`deadband`]: the perceptual deadband codec for haptic data reduction;
 //! - [`status`]: the JSON status any client can read;
+//! - [`recordings`]: how a station serves its recordings to other hosts (keys, documents);
 //! - `zenoh_link` (feature `zenoh`, on by default): the Zenoh link;
 //! - `quic_link` (feature `quic`, on by default): QUIC datagrams point to point (quinn).
 //!
@@ -29,6 +30,7 @@ pub mod memory;
 pub mod message;
 #[cfg(feature = "quic")]
 pub mod quic_link;
+pub mod recordings;
 pub mod status;
 pub mod timing;
 #[cfg(feature = "zenoh")]

@@ -135,6 +135,16 @@ pub trait Link {
         let _ = status;
         Ok(false)
     }
+
+    /// The next operator command frame addressed to this station (e-stop, acknowledge from a
+    /// status service), kept apart from the peer's control frames so that only `Control`
+    /// messages are taken from it. The default (links without a command channel) has none.
+    ///
+    /// # Errors
+    /// The transport failed.
+    fn try_recv_command(&mut self) -> Result<Option<Frame>, LinkError> {
+        Ok(None)
+    }
 }
 
 /// A bounded, thread-safe queue of frames between a transport's receive side and the link's

@@ -39,6 +39,31 @@ pub struct StationStatus {
     /// The impairment injected on this station's receive side, if any.
     #[cfg_attr(feature = "openapi", schema(value_type = Option<Object>))]
     pub impairment: Option<ImpairmentProfile>,
+    /// Position and force over the status interval at [`TRACE_RATE_HZ`], oldest first (at most
+    /// [`MAX_TRACE_POINTS`]), for live plots.
+    pub trace: Vec<TracePoint>,
+}
+
+/// The rate of a status's trace points.
+pub const TRACE_RATE_HZ: f64 = 100.0;
+/// The most trace points one status carries.
+pub const MAX_TRACE_POINTS: usize = 64;
+
+/// One decimated control period, for live plots.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TracePoint {
+    /// Station monotonic time (ns).
+    pub time_ns: u64,
+    /// Sensed position (m).
+    pub position_m: f64,
+    /// The remote position the law used (m).
+    pub remote_position_m: f64,
+    /// Reaction-force estimate (N).
+    pub force_n: f64,
+    /// The remote force the law used (N).
+    pub remote_force_n: f64,
 }
 
 /// Control-loop timing over the last status interval.
@@ -112,7 +137,7 @@ pub struct RecorderStatus {
 }
 
 /// The current schema version.
-pub const STATUS_SCHEMA: u32 = 2;
+pub const STATUS_SCHEMA: u32 = 3;
 
 impl StationStatus {
     /// A complete status as a station would publish it, for tests here and in other crates.
@@ -158,6 +183,13 @@ impl StationStatus {
                 lag_periods: 12,
             }),
             impairment: Some("delay=50ms,loss=1%".parse().unwrap()),
+            trace: vec![TracePoint {
+                time_ns: 5,
+                position_m: 1e-3,
+                remote_position_m: 0.9e-3,
+                force_n: 0.3,
+                remote_force_n: -0.3,
+            }],
         }
     }
 

@@ -4,7 +4,8 @@
 //! Samples go on `telehaptic/<trial>/<role>/state` with express (no batching), real-time
 //! priority and congestion control *drop*: a late sample is worth nothing to a control loop.
 //! Control frames go on `…/control` at interactive-high priority with congestion control
-//! *block*, so they are not dropped. Each station holds a liveliness token on
+//! *block*, so they are not dropped. A station also takes operator commands (e-stop,
+//! acknowledge) on its own `…/command` key, from a status service. Each station holds a liveliness token on
 //! `telehaptic/<trial>/<role>` for presence; the millisecond watchdog stays the station's own.
 //!
 //! Received frames are copied by Zenoh's callback into bounded queues that `try_recv_*` drain
@@ -174,7 +175,8 @@ pub struct ZenohLink {
     status_key: String,
     samples: Arc<FrameQueue>,
     controls: Arc<FrameQueue>,
-    _subscribers: [zenoh::pubsub::Subscriber<()>; 2],
+    commands: Arc<FrameQueue>,
+    _subscribers: [zenoh::pubsub::Subscriber<()>; 3],
     _token: zenoh::liveliness::LivelinessToken,
 }
 
@@ -221,9 +223,18 @@ impl ZenohLink {
             .callback(move |sample| s.deliver(&sample.payload().to_bytes()))
             .wait()
             .map_err(err)?;
+        let commands = Arc::new(FrameQueue::new(16));
+        let c2 = commands.clone();
         let control_sub = session
             .declare_subscriber(key(role.peer(), Stream::Control))
             .callback(move |sample| c.deliver(&sample.payload().to_bytes()))
+            .wait()
+            .map_err(err)?;
+        // Operator commands (a status service's e-stop) have their own queue: the pump takes
+        // only `Control` messages from it, never a handshake.
+        let command_sub = session
+            .declare_subscriber(key(role, Stream::Command))
+            .callback(move |sample| c2.deliver(&sample.payload().to_bytes()))
             .wait()
             .map_err(err)?;
         let token = session
@@ -238,7 +249,8 @@ impl ZenohLink {
             control,
             samples,
             controls,
-            _subscribers: [sample_sub, control_sub],
+            commands,
+            _subscribers: [sample_sub, control_sub, command_sub],
             _token: token,
         })
     }
@@ -248,6 +260,12 @@ impl ZenohLink {
     #[must_use]
     pub fn samples(&self) -> FrameReceiver {
         FrameReceiver(self.samples.clone())
+    }
+
+    /// The Zenoh session, for what else the station serves on it (its recordings).
+    #[must_use]
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
     }
 
     /// Received control frames, likewise.
@@ -278,6 +296,10 @@ impl Link for ZenohLink {
 
     fn try_recv_control(&mut self) -> Result<Option<Frame>, LinkError> {
         self.controls.pop()
+    }
+
+    fn try_recv_command(&mut self) -> Result<Option<Frame>, LinkError> {
+        self.commands.pop()
     }
 
     /// Publishes the status as JSON on `telehaptic/<trial>/<role>/status`.

@@ -7,7 +7,8 @@
 //!   [`TransitionEvent`](record::TransitionEvent) per safety transition — and its JSON Schema;
 //! - [`writer`]: [`RecordingWriter`](writer::RecordingWriter), chunked and zstd-compressed,
 //!   flushed so a killed process leaves a readable file;
-//! - [`read`]: reading back (finished or not) and CSV export, which `telehaptic-record` serves.
+//! - [`read`]: reading back (finished or not) and CSV export, which `telehaptic-record` serves;
+//! - `serve` (feature `zenoh`): answering other hosts' queries for a station's recordings.
 //!
 //! The writer is synchronous and allocates: it runs on the station's monitor thread, fed by
 //! the control thread through a lock-free ring, never on the control thread itself.
@@ -16,6 +17,8 @@ use std::path::PathBuf;
 
 pub mod read;
 pub mod record;
+#[cfg(feature = "zenoh")]
+pub mod serve;
 pub mod writer;
 
 /// A recording could not be written or read.

@@ -42,7 +42,11 @@ pub fn read_recording(path: &Path) -> Result<Recording, RecordingError> {
 /// Every MCAP file's first eight bytes.
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
-fn read_recording_bytes(bytes: &[u8]) -> Result<Recording, String> {
+/// Reads a recording held in memory (one fetched from another host).
+///
+/// # Errors
+/// Not MCAP, or a message that is not JSON (the reason as text).
+pub fn read_recording_bytes(bytes: &[u8]) -> Result<Recording, String> {
     if !bytes.starts_with(MAGIC) {
         return Err("not an MCAP file (no MCAP magic at the start)".into());
     }
@@ -69,18 +73,30 @@ fn read_recording_bytes(bytes: &[u8]) -> Result<Recording, String> {
             _ => {}
         }
     }
-    for record in mcap::read::LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())
-        .map_err(|e| e.to_string())?
-    {
+    recording.metadata = read_metadata_prefix(bytes);
+    Ok(recording)
+}
+
+/// The metadata records in `bytes`, a whole recording or its first part (a station writes
+/// them before any period): records are read until the end or the first unreadable one.
+#[must_use]
+pub fn read_metadata_prefix(bytes: &[u8]) -> RecordingMetadata {
+    let mut metadata = RecordingMetadata::new();
+    let Ok(reader) =
+        mcap::read::LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())
+    else {
+        return metadata;
+    };
+    for record in reader {
         match record {
             Ok(mcap::records::Record::Metadata(m)) => {
-                recording.metadata.insert(m.name, m.metadata);
+                metadata.insert(m.name, m.metadata);
             }
             Ok(_) => {}
             Err(_) => break,
         }
     }
-    Ok(recording)
+    metadata
 }
 
 /// Writes the state channel as CSV: one row per period, the columns of

@@ -30,7 +30,10 @@ use std::time::{Duration, Instant};
 use control_core::bilateral::Role;
 use protocol::clock::MonotonicClock;
 use protocol::impair::{Impaired, ImpairmentProfile};
-use protocol::status::{LinkStatus, LoopStatus, RecorderStatus, StationStatus, TrackingStatus};
+use protocol::status::{
+    LinkStatus, LoopStatus, MAX_TRACE_POINTS, RecorderStatus, StationStatus, TRACE_RATE_HZ,
+    TracePoint, TrackingStatus,
+};
 use protocol::{
     ControlCommand, ControlMessage, Expect, Frame, Heartbeat, Hello, Link, Message, RejectReason,
     Sample, decode_into,
@@ -284,18 +287,7 @@ fn pump<L: Link>(
                 }
             };
             if let Message::Control(ControlMessage { command, .. }) = message {
-                match command {
-                    ControlCommand::EStop => {
-                        tracing::warn!(station = name, "e-stop received");
-                        shared.e_stop.store(true, Ordering::Release);
-                    }
-                    ControlCommand::AcknowledgeFault => {
-                        tracing::info!(station = name, "fault acknowledgement received");
-                        shared.e_stop.store(false, Ordering::Release);
-                        shared.acknowledge.store(true, Ordering::Release);
-                    }
-                    other => tracing::info!(station = name, command = ?other, "command ignored"),
-                }
+                take_command(command, "peer", name, shared);
                 continue;
             }
             let (reply, event) = handshake.on_message(&message, now_s);
@@ -325,6 +317,18 @@ fn pump<L: Link>(
                 None => {}
             }
         }
+        // Operator commands: only `Control` messages count, anything else is refused.
+        while let Ok(Some(frame)) = link.try_recv_command() {
+            match protocol::decode(frame.as_slice(), &Expect::ANY) {
+                Ok((_, Message::Control(ControlMessage { command, .. }))) => {
+                    take_command(command, "operator", name, shared);
+                }
+                Ok((_, other)) => {
+                    tracing::warn!(station = name, kind = ?other.kind(), "non-command on the command key refused");
+                }
+                Err(e) => tracing::warn!(station = name, error = %e, "command frame refused"),
+            }
+        }
         if let Some(hello) = handshake.poll(now_s) {
             send_control(&mut link, &hello);
         }
@@ -334,6 +338,23 @@ fn pump<L: Link>(
             }
         }
         std::thread::sleep(Duration::from_micros(LINK_POLL_US));
+    }
+}
+
+/// Applies a control command from the peer or an operator: e-stop latches through the
+/// supervisor; acknowledge clears the e-stop request and the latched fault.
+fn take_command(command: ControlCommand, from: &'static str, name: &'static str, shared: &Shared) {
+    match command {
+        ControlCommand::EStop => {
+            tracing::warn!(station = name, from, "e-stop received");
+            shared.e_stop.store(true, Ordering::Release);
+        }
+        ControlCommand::AcknowledgeFault => {
+            tracing::info!(station = name, from, "fault acknowledgement received");
+            shared.e_stop.store(false, Ordering::Release);
+            shared.acknowledge.store(true, Ordering::Release);
+        }
+        other => tracing::info!(station = name, from, command = ?other, "command ignored"),
     }
 }
 
@@ -394,6 +415,9 @@ struct Monitor {
     window_start: Option<(u64, u64)>,
     late_periods: u64,
     period_ns: u64,
+    /// Every how many periods a trace point is taken, and the points of this interval.
+    trace_every: u64,
+    trace: Vec<TracePoint>,
 }
 
 impl Monitor {
@@ -462,6 +486,15 @@ impl Monitor {
         if r.lateness_ns >= self.period_ns {
             self.late_periods += 1;
         }
+        if r.period.is_multiple_of(self.trace_every) && self.trace.len() < MAX_TRACE_POINTS {
+            self.trace.push(TracePoint {
+                time_ns: r.time_ns,
+                position_m: r.position_m,
+                remote_position_m: r.remote_position_m,
+                force_n: r.force_n,
+                remote_force_n: r.remote_force_n,
+            });
+        }
         self.window_err_sq += err * err;
         self.window_n += 1;
         self.window_peak_n = self.window_peak_n.max(r.force_n.abs());
@@ -520,6 +553,7 @@ impl Monitor {
                 lag_periods: lag,
             }),
             impairment: self.impairment.clone(),
+            trace: std::mem::replace(&mut self.trace, Vec::with_capacity(MAX_TRACE_POINTS)),
         };
         self.window_lateness.reset();
         self.window_err_sq = 0.0;
@@ -653,6 +687,8 @@ where
         window_start: None,
         late_periods: 0,
         period_ns: (1e9 / options.realtime.rate_hz) as u64,
+        trace_every: ((options.realtime.rate_hz / TRACE_RATE_HZ).round() as u64).max(1),
+        trace: Vec::with_capacity(MAX_TRACE_POINTS),
     };
     let monitor_thread = {
         let shared = shared.clone();

@@ -5,15 +5,19 @@
 //! Default endpoints, on loopback: the slave listens on `tcp/127.0.0.1:7447`; the master
 //! listens on `tcp/127.0.0.1:7448` and connects to the slave. Any Zenoh client that connects
 //! to either sees every station's keys. Other hosts and transports through `--config`.
+//!
+//! A station that records also serves its recordings directory over Zenoh
+//! (`recording::serve`), so a status service on another host can list and fetch them.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use control_core::bilateral::Role;
-use protocol::Hello;
 use protocol::keyexpr::TrialName;
 use protocol::zenoh_link::{ZenohConfig, ZenohLink};
+use protocol::{Frame, Hello, Link, LinkError};
+use recording::serve::RecordingsServer;
 use serde::Deserialize;
 
 use crate::core::{Compensation, simulated_cores};
@@ -281,6 +285,37 @@ fn recording_target(
     Ok(Some(RecordingTarget { path, metadata }))
 }
 
+/// The station's Zenoh link together with the server of its recordings, which lives as long.
+#[derive(Debug)]
+struct ServingLink {
+    link: ZenohLink,
+    _recordings: Option<RecordingsServer>,
+}
+
+impl Link for ServingLink {
+    fn send_sample(&mut self, frame: &Frame) -> Result<(), LinkError> {
+        self.link.send_sample(frame)
+    }
+    fn try_recv_sample(&mut self) -> Result<Option<Frame>, LinkError> {
+        self.link.try_recv_sample()
+    }
+    fn send_control(&mut self, frame: &Frame) -> Result<(), LinkError> {
+        self.link.send_control(frame)
+    }
+    fn try_recv_control(&mut self) -> Result<Option<Frame>, LinkError> {
+        self.link.try_recv_control()
+    }
+    fn publish_status(
+        &mut self,
+        status: &protocol::status::StationStatus,
+    ) -> Result<bool, LinkError> {
+        self.link.publish_status(status)
+    }
+    fn try_recv_command(&mut self) -> Result<Option<Frame>, LinkError> {
+        self.link.try_recv_command()
+    }
+}
+
 /// Runs this process as the `role` station.
 ///
 /// # Errors
@@ -312,8 +347,26 @@ pub fn run_station(role: Role, args: &StationArgs) -> Result<LiveSummary> {
     };
     let recording = recording_target(role, args, &scenario, &config)?;
     let zenoh = config.zenoh_for(role);
+    // The directory this run records into is also served to other hosts.
+    let served_dir = recording
+        .as_ref()
+        .and_then(|r| r.path.parent().map(std::path::Path::to_path_buf));
     let open = move || {
-        ZenohLink::open(&zenoh, &trial, wire_role(role)).map_err(|e| format!("zenoh session: {e}"))
+        let link = ZenohLink::open(&zenoh, &trial, wire_role(role))
+            .map_err(|e| format!("zenoh session: {e}"))?;
+        let recordings = match served_dir {
+            Some(dir) => Some(RecordingsServer::start(
+                link.session(),
+                &trial,
+                wire_role(role),
+                &dir,
+            )?),
+            None => None,
+        };
+        Ok(ServingLink {
+            link,
+            _recordings: recordings,
+        })
     };
     tracing::info!(
         station = role_name(role),

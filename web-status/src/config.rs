@@ -5,7 +5,7 @@
 //! `tcp/127.0.0.1:7448`), so it sees a default trial on this machine with no configuration.
 
 use std::net::SocketAddr;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use protocol::zenoh_link::{DEFAULT_MASTER_ENDPOINT, DEFAULT_SLAVE_ENDPOINT, ZenohConfig};
 use serde::Deserialize;
@@ -23,6 +23,118 @@ pub struct WebStatusConfig {
     /// A station whose last status is older than this is reported stale (s).
     #[serde(default = "default_stale_after_s")]
     pub stale_after_s: f64,
+    /// Who may do what.
+    #[serde(default)]
+    pub auth: AuthConfig,
+    /// Request size, rate and work bounds.
+    #[serde(default)]
+    pub limits: LimitsConfig,
+    /// Cross-origin access.
+    #[serde(default)]
+    pub cors: CorsConfig,
+}
+
+/// The environment variable that carries the bearer token (it wins over `auth.token_file`).
+pub const TOKEN_ENV: &str = "TELEHAPTIC_WEB_TOKEN";
+/// The shortest token accepted.
+pub const MIN_TOKEN_CHARS: usize = 16;
+
+/// `[auth]`: a bearer token guards control (e-stop, acknowledge) and recording downloads;
+/// without a token configured those routes refuse everyone.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AuthConfig {
+    /// A file holding the token (surrounding whitespace ignored); `TELEHAPTIC_WEB_TOKEN` wins.
+    #[serde(default)]
+    pub token_file: Option<PathBuf>,
+    /// Require the token for the read-only status routes too (default: open).
+    #[serde(default)]
+    pub protect_status: bool,
+}
+
+impl AuthConfig {
+    /// The token: from `TELEHAPTIC_WEB_TOKEN` (`env`), else the file, else none.
+    ///
+    /// # Errors
+    /// An unreadable file, or a token shorter than [`MIN_TOKEN_CHARS`].
+    pub fn token(&self, env: Option<String>) -> Result<Option<String>, ConfigError> {
+        let token = match (env, &self.token_file) {
+            (Some(t), _) => t.trim().to_owned(),
+            (None, Some(path)) => std::fs::read_to_string(path)
+                .map_err(|source| ConfigError::Read {
+                    path: path.display().to_string(),
+                    source,
+                })?
+                .trim()
+                .to_owned(),
+            (None, None) => return Ok(None),
+        };
+        if token.chars().count() < MIN_TOKEN_CHARS {
+            return Err(ConfigError::Invalid {
+                field: "auth.token_file",
+                reason: format!("the token must be at least {MIN_TOKEN_CHARS} characters"),
+            });
+        }
+        Ok(Some(token))
+    }
+}
+
+/// `[limits]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LimitsConfig {
+    /// Largest request body (bytes); larger is refused with 413.
+    #[serde(default = "default_body_bytes")]
+    pub body_bytes: usize,
+    /// Requests per second per client address on the status routes (429 beyond).
+    #[serde(default = "default_status_per_s")]
+    pub status_per_s: f64,
+    /// Requests per second per client on control, download, export and summary routes.
+    #[serde(default = "default_heavy_per_s")]
+    pub heavy_per_s: f64,
+    /// How long to wait for stations to answer a recordings query (s).
+    #[serde(default = "default_query_timeout_s")]
+    pub query_timeout_s: f64,
+    /// Largest recording exported to CSV or summarised (those read it whole; bytes).
+    #[serde(default = "default_export_bytes")]
+    pub export_bytes: u64,
+}
+
+fn default_body_bytes() -> usize {
+    64 * 1024
+}
+fn default_status_per_s() -> f64 {
+    5000.0
+}
+fn default_heavy_per_s() -> f64 {
+    10.0
+}
+fn default_query_timeout_s() -> f64 {
+    2.0
+}
+fn default_export_bytes() -> u64 {
+    256 << 20
+}
+
+impl Default for LimitsConfig {
+    fn default() -> Self {
+        Self {
+            body_bytes: default_body_bytes(),
+            status_per_s: default_status_per_s(),
+            heavy_per_s: default_heavy_per_s(),
+            query_timeout_s: default_query_timeout_s(),
+            export_bytes: default_export_bytes(),
+        }
+    }
+}
+
+/// `[cors]`: origins other than the service's own that may call the API from a browser.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CorsConfig {
+    /// E.g. `["https://lab.example.org"]`; empty (the default) allows none.
+    #[serde(default)]
+    pub allowed_origins: Vec<String>,
 }
 
 fn default_listen() -> SocketAddr {
@@ -51,6 +163,9 @@ impl Default for WebStatusConfig {
             listen: default_listen(),
             zenoh: default_zenoh(),
             stale_after_s: default_stale_after_s(),
+            auth: AuthConfig::default(),
+            limits: LimitsConfig::default(),
+            cors: CorsConfig::default(),
         }
     }
 }
@@ -127,6 +242,36 @@ impl WebStatusConfig {
                 reason: format!("{} is not a positive number of seconds", self.stale_after_s),
             });
         }
+        let positive = |field, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(ConfigError::Invalid {
+                    field,
+                    reason: format!("{v} is not a positive number"),
+                })
+            }
+        };
+        positive("limits.status_per_s", self.limits.status_per_s)?;
+        positive("limits.heavy_per_s", self.limits.heavy_per_s)?;
+        positive("limits.query_timeout_s", self.limits.query_timeout_s)?;
+        if self.limits.body_bytes == 0 {
+            return Err(ConfigError::Invalid {
+                field: "limits.body_bytes",
+                reason: "must be at least 1".into(),
+            });
+        }
+        for origin in &self.cors.allowed_origins {
+            if !(origin.starts_with("http://") || origin.starts_with("https://"))
+                || origin.ends_with('/')
+                || origin.contains('*')
+            {
+                return Err(ConfigError::Invalid {
+                    field: "cors.allowed_origins",
+                    reason: format!("{origin:?} is not an origin like https://host[:port]"),
+                });
+            }
+        }
         self.zenoh.to_zenoh().map_err(|e| ConfigError::Invalid {
             field: "zenoh",
             reason: e.to_string(),
@@ -170,5 +315,47 @@ mod tests {
         assert!(stale.to_string().contains("stale_after_s"), "{stale}");
         let mode = WebStatusConfig::from_toml("[zenoh]\nmode = \"router\"").unwrap_err();
         assert!(mode.to_string().contains("mode"), "{mode}");
+        let rate = WebStatusConfig::from_toml("[limits]\nheavy_per_s = 0").unwrap_err();
+        assert!(rate.to_string().contains("limits.heavy_per_s"), "{rate}");
+        let origin = WebStatusConfig::from_toml("[cors]\nallowed_origins = [\"*\"]").unwrap_err();
+        assert!(
+            origin.to_string().contains("cors.allowed_origins"),
+            "{origin}"
+        );
+    }
+
+    #[test]
+    fn the_token_comes_from_the_environment_first_then_the_file_and_must_be_long() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("token");
+        std::fs::write(&file, "  file-token-0123456789\n").unwrap();
+        let auth = AuthConfig {
+            token_file: Some(file),
+            protect_status: false,
+        };
+        assert_eq!(
+            auth.token(None).unwrap().as_deref(),
+            Some("file-token-0123456789")
+        );
+        assert_eq!(
+            auth.token(Some("env-token-0123456789".into()))
+                .unwrap()
+                .as_deref(),
+            Some("env-token-0123456789")
+        );
+        let short = auth.token(Some("short".into())).unwrap_err();
+        assert!(short.to_string().contains("at least 16"), "{short}");
+        assert_eq!(AuthConfig::default().token(None).unwrap(), None);
+        let missing = AuthConfig {
+            token_file: Some(dir.path().join("absent")),
+            protect_status: false,
+        };
+        assert!(
+            missing
+                .token(None)
+                .unwrap_err()
+                .to_string()
+                .contains("absent")
+        );
     }
 }

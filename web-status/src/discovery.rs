@@ -72,6 +72,8 @@ fn parse_status(payload: &[u8]) -> Option<StationStatus> {
 pub async fn start(config: &ZenohConfig, state: &AppState) -> Result<Discovery, DiscoveryError> {
     let zenoh_err = |e: zenoh::Error| DiscoveryError::Zenoh(e.to_string());
     let session = zenoh::open(config.to_zenoh()?).await.map_err(zenoh_err)?;
+    // Recordings queries and operator commands go over the same session.
+    let _ = state.zenoh.set(session.clone());
     state.readiness.zenoh_session.store(true, Ordering::Release);
     let registry = state.registry.clone();
     let status = session

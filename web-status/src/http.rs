@@ -8,25 +8,41 @@
 //! | `GET /api/stations` | every station heard of: alive, stale, last seen, last status |
 //! | `GET /api/stations/{id}` | one station, `id` = `<trial>.<role>` (400 if malformed, 404 if unknown) |
 //! | `GET /api/trials` | trials seen, their stations, first and last seen, outcome |
+//! | `GET /api/recordings` | every recording of every station that answers over Zenoh |
+//! | `GET /api/recordings/{id}` | one recording's size, chunking, finished flag and MCAP metadata |
+//! | `GET /api/recordings/{id}/download` | the MCAP file, streamed chunk by chunk (token) |
+//! | `GET /api/recordings/{id}/csv` | the state channel as CSV (token) |
+//! | `GET /api/recordings/{id}/summary` | figures over the recording; `…/summary.svg` plots it |
+//! | `POST /api/stations/{id}/estop`, `…/acknowledge` | operator commands to a station (token) |
 //! | `GET /api/openapi.json` | the OpenAPI 3.1 document of these routes, derived from the served types |
 //!
 //! Handlers hold the registry's lock only to copy a snapshot out; formatting happens after.
+//! Every route but `/healthz` and `/readyz` is rate-limited per client ([`crate::security`]);
+//! control and downloads need the bearer token; bodies over `limits.body_bytes` are refused
+//! with 413 before anything reads them. Recording work is bounded: downloads stream one
+//! 256 KiB chunk at a time, CSV and summaries read at most `limits.export_bytes`.
 
 use std::collections::BTreeMap;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, PoisonError};
-use std::time::Instant;
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, OnceLock, PoisonError};
+use std::time::{Duration, Instant};
 
+use axum::body::{Body, Bytes};
 use axum::extract::{MatchedPath, Path, Request, State};
-use axum::http::{StatusCode, header};
+use axum::http::{HeaderValue, StatusCode, header};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
-use axum::routing::get;
+use axum::routing::{get, post};
 use axum::{Json, Router};
+use protocol::recordings::RecordingInfo;
+use protocol::{ControlCommand, ControlMessage, Frame, Message};
 use serde::Serialize;
 use utoipa::OpenApi;
 
+use crate::recordings::{FetchError, RecordingId, RecordingView, RecordingsClient};
 use crate::registry::{Registry, StationId, StationView, TrialView};
+use crate::security::{Refusal, Security, client_ip};
+use crate::summary::RecordingSummary;
 
 /// What `/readyz` checks.
 #[derive(Debug, Default)]
@@ -119,22 +135,63 @@ pub struct AppState {
     pub readiness: Arc<Readiness>,
     /// HTTP counters.
     pub http: Arc<HttpMetrics>,
+    /// Token and rate limits.
+    pub security: Arc<Security>,
+    /// The Zenoh session, once discovery has opened it (recordings and commands use it).
+    pub zenoh: Arc<OnceLock<zenoh::Session>>,
+    /// How long recordings queries wait.
+    pub query_timeout: Duration,
+    /// Largest recording read whole (CSV, summary; bytes).
+    pub export_bytes: u64,
+    command_seq: Arc<AtomicU32>,
 }
 
 impl AppState {
-    /// Fresh state around `registry`.
+    /// Fresh state around `registry` with `security`; queries wait 2 s, exports read up to
+    /// 256 MiB (see [`with_limits`](Self::with_limits)).
     #[must_use]
-    pub fn new(registry: Registry) -> Self {
+    pub fn new(registry: Registry, security: Security) -> Self {
         Self {
             registry: Arc::new(Mutex::new(registry)),
             readiness: Arc::new(Readiness::default()),
             http: Arc::new(HttpMetrics::default()),
+            security: Arc::new(security),
+            zenoh: Arc::new(OnceLock::new()),
+            query_timeout: Duration::from_secs(2),
+            export_bytes: 256 << 20,
+            command_seq: Arc::new(AtomicU32::new(0)),
         }
+    }
+
+    /// The same with the query timeout and the export bound.
+    #[must_use]
+    pub fn with_limits(mut self, query_timeout: Duration, export_bytes: u64) -> Self {
+        self.query_timeout = query_timeout;
+        self.export_bytes = export_bytes;
+        self
     }
 
     fn snapshot<T>(&self, f: impl FnOnce(&Registry, Instant) -> T) -> T {
         let r = self.registry.lock().unwrap_or_else(PoisonError::into_inner);
         f(&r, Instant::now())
+    }
+
+    /// Every station as the live page shows it.
+    pub(crate) fn snapshot_live(&self) -> Vec<crate::registry::LiveStation> {
+        self.snapshot(|r, now| r.live(now))
+    }
+
+    fn session(&self) -> Result<&zenoh::Session, ApiError> {
+        self.zenoh
+            .get()
+            .ok_or_else(|| ApiError::Unavailable("the Zenoh session is not open yet".into()))
+    }
+
+    fn recordings(&self) -> Result<RecordingsClient, ApiError> {
+        Ok(RecordingsClient::new(
+            self.session()?.clone(),
+            self.query_timeout,
+        ))
     }
 }
 
@@ -147,6 +204,30 @@ pub enum ApiError {
     /// Nothing by that name.
     #[error("{0}")]
     NotFound(String),
+    /// Too large to do here.
+    #[error("{0}")]
+    TooLarge(String),
+    /// A station answered with something unusable.
+    #[error("{0}")]
+    BadGateway(String),
+    /// Not ready yet.
+    #[error("{0}")]
+    Unavailable(String),
+}
+
+impl From<FetchError> for ApiError {
+    fn from(e: FetchError) -> Self {
+        match &e {
+            FetchError::NoSession => ApiError::Unavailable(e.to_string()),
+            // Nobody holds it: from the client's side, it does not exist.
+            FetchError::NoAnswer(_) => ApiError::NotFound(e.to_string()),
+            FetchError::Refused(f) if f.code == 404 => ApiError::NotFound(f.error.clone()),
+            FetchError::Refused(f) if f.code == 400 => ApiError::BadRequest(f.error.clone()),
+            FetchError::Refused(_) | FetchError::Malformed(_) | FetchError::Zenoh(_) => {
+                ApiError::BadGateway(e.to_string())
+            }
+        }
+    }
 }
 
 /// An error's body.
@@ -161,6 +242,9 @@ impl IntoResponse for ApiError {
         let code = match self {
             ApiError::BadRequest(_) => StatusCode::BAD_REQUEST,
             ApiError::NotFound(_) => StatusCode::NOT_FOUND,
+            ApiError::TooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
+            ApiError::BadGateway(_) => StatusCode::BAD_GATEWAY,
+            ApiError::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
         };
         (
             code,
@@ -274,17 +358,315 @@ async fn trials(State(s): State<AppState>) -> Json<Vec<TrialView>> {
     Json(s.snapshot(|r, now| r.trials(now)))
 }
 
+/// The `{id}` of a recording route.
+#[derive(Debug, serde::Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Path)]
+pub struct RecordingPath {
+    /// `<trial>.<role>.<name>`: the station holding it and the file's stem there.
+    #[param(pattern = r"^[a-z0-9][a-z0-9_-]{0,63}\.(master|slave)\.[a-z0-9][a-z0-9_-]{0,127}$")]
+    pub id: String,
+}
+
+fn recording_id(id: &str) -> Result<RecordingId, ApiError> {
+    id.parse()
+        .map_err(|e| ApiError::BadRequest(format!("recording id {id:?}: {e}")))
+}
+
+/// Every recording of every station that answers over Zenoh, newest first.
+#[utoipa::path(get, path = "/api/recordings", responses(
+    (status = 200, body = Vec<RecordingView>),
+    (status = 429, body = ErrorBody, description = "rate limited"),
+))]
+async fn recordings(State(s): State<AppState>) -> Result<Json<Vec<RecordingView>>, ApiError> {
+    Ok(Json(s.recordings()?.list().await?))
+}
+
+/// One recording: size, chunking, whether the station finished it, its MCAP metadata.
+#[utoipa::path(get, path = "/api/recordings/{id}", params(RecordingPath), responses(
+    (status = 200, body = RecordingInfo),
+    (status = 400, body = ErrorBody, description = "malformed id"),
+    (status = 404, body = ErrorBody, description = "no such recording, or its station does not answer"),
+    (status = 429, body = ErrorBody, description = "rate limited"),
+))]
+async fn recording(
+    State(s): State<AppState>,
+    Path(RecordingPath { id }): Path<RecordingPath>,
+) -> Result<Json<RecordingInfo>, ApiError> {
+    let id = recording_id(&id)?;
+    Ok(Json(s.recordings()?.info(&id).await?))
+}
+
+/// The MCAP file, streamed from its station one chunk at a time.
+#[utoipa::path(get, path = "/api/recordings/{id}/download", params(RecordingPath),
+    security(("bearer" = [])),
+    responses(
+        (status = 200, description = "the MCAP file", content_type = "application/octet-stream"),
+        (status = 400, body = ErrorBody, description = "malformed id"),
+        (status = 401, body = ErrorBody, description = "no or wrong bearer token"),
+        (status = 404, body = ErrorBody, description = "no such recording"),
+        (status = 429, body = ErrorBody, description = "rate limited"),
+    ))]
+async fn download(
+    State(s): State<AppState>,
+    Path(RecordingPath { id }): Path<RecordingPath>,
+) -> Result<Response, ApiError> {
+    let id = recording_id(&id)?;
+    let client = s.recordings()?;
+    let info = client.info(&id).await?;
+    let total = info.entry.bytes;
+    let file_name = info.entry.name.file_name();
+    // Chunk i is fetched only when the body wants it; the stream stops at the size the info
+    // reported, so a recording still being written downloads as a consistent prefix.
+    let chunks = futures_util::stream::unfold((0_u64, 0_u64), move |(i, sent)| {
+        let (client, id, chunks) = (client.clone(), id.clone(), info.chunks);
+        async move {
+            if i >= chunks || sent >= total {
+                return None;
+            }
+            match client.chunk(&id, i).await {
+                Ok(mut bytes) => {
+                    let keep = (total - sent).min(bytes.len() as u64);
+                    bytes.truncate(keep as usize);
+                    Some((Ok(Bytes::from(bytes)), (i + 1, sent + keep)))
+                }
+                Err(e) => Some((Err(e), (chunks, total))),
+            }
+        }
+    });
+    Ok((
+        [
+            (
+                header::CONTENT_TYPE,
+                HeaderValue::from_static("application/octet-stream"),
+            ),
+            (header::CONTENT_LENGTH, HeaderValue::from(total)),
+            (
+                header::CONTENT_DISPOSITION,
+                HeaderValue::from_str(&format!("attachment; filename=\"{file_name}\""))
+                    .map_err(|e| ApiError::BadRequest(e.to_string()))?,
+            ),
+        ],
+        Body::from_stream(chunks),
+    )
+        .into_response())
+}
+
+/// Fetches a whole recording (bounded by `export_bytes`) and parses it off the async threads.
+async fn fetch_recording(
+    s: &AppState,
+    id: &RecordingId,
+) -> Result<recording::read::Recording, ApiError> {
+    let client = s.recordings()?;
+    let info = client.info(id).await?;
+    if info.entry.bytes > s.export_bytes {
+        return Err(ApiError::TooLarge(format!(
+            "{id} is {} bytes, over this service's export limit of {} (limits.export_bytes); download it instead",
+            info.entry.bytes, s.export_bytes
+        )));
+    }
+    let bytes = client.fetch(id, &info).await?;
+    tokio::task::spawn_blocking(move || recording::read::read_recording_bytes(&bytes))
+        .await
+        .map_err(|e| ApiError::BadGateway(e.to_string()))?
+        .map_err(|e| ApiError::BadGateway(format!("{id} is not a readable recording: {e}")))
+}
+
+/// The state channel as CSV, one row per period (the columns of the recording schema).
+#[utoipa::path(get, path = "/api/recordings/{id}/csv", params(RecordingPath),
+    security(("bearer" = [])),
+    responses(
+        (status = 200, description = "CSV", content_type = "text/csv"),
+        (status = 400, body = ErrorBody, description = "malformed id"),
+        (status = 401, body = ErrorBody, description = "no or wrong bearer token"),
+        (status = 404, body = ErrorBody, description = "no such recording"),
+        (status = 413, body = ErrorBody, description = "larger than limits.export_bytes"),
+        (status = 429, body = ErrorBody, description = "rate limited"),
+    ))]
+async fn csv(
+    State(s): State<AppState>,
+    Path(RecordingPath { id }): Path<RecordingPath>,
+) -> Result<Response, ApiError> {
+    let id = recording_id(&id)?;
+    let recording = fetch_recording(&s, &id).await?;
+    let text = tokio::task::spawn_blocking(move || {
+        let mut out = Vec::new();
+        recording::read::write_periods_csv(&recording, &mut out).map(|()| out)
+    })
+    .await
+    .map_err(|e| ApiError::BadGateway(e.to_string()))?
+    .map_err(|e| ApiError::BadGateway(e.to_string()))?;
+    Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], text).into_response())
+}
+
+/// A recording's figures, with a link to its plot.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct SummaryBody {
+    /// The recording.
+    pub id: String,
+    /// Its figures.
+    pub summary: RecordingSummary,
+    /// Position, force and delay against time (SVG).
+    pub plot: String,
+}
+
+/// Figures over a recording (tracking, forces, round trip, loop lateness).
+#[utoipa::path(get, path = "/api/recordings/{id}/summary", params(RecordingPath), responses(
+    (status = 200, body = SummaryBody),
+    (status = 400, body = ErrorBody, description = "malformed id"),
+    (status = 404, body = ErrorBody, description = "no such recording"),
+    (status = 413, body = ErrorBody, description = "larger than limits.export_bytes"),
+    (status = 429, body = ErrorBody, description = "rate limited"),
+))]
+async fn summary(
+    State(s): State<AppState>,
+    Path(RecordingPath { id }): Path<RecordingPath>,
+) -> Result<Json<SummaryBody>, ApiError> {
+    let id = recording_id(&id)?;
+    let recording = fetch_recording(&s, &id).await?;
+    Ok(Json(SummaryBody {
+        plot: format!("/api/recordings/{id}/summary.svg"),
+        id: id.to_string(),
+        summary: crate::summary::summarise(&recording),
+    }))
+}
+
+/// A recording's position, force and delay against time, as SVG.
+#[utoipa::path(get, path = "/api/recordings/{id}/summary.svg", params(RecordingPath), responses(
+    (status = 200, description = "SVG", content_type = "image/svg+xml"),
+    (status = 400, body = ErrorBody, description = "malformed id"),
+    (status = 404, body = ErrorBody, description = "no such recording"),
+    (status = 413, body = ErrorBody, description = "larger than limits.export_bytes"),
+    (status = 429, body = ErrorBody, description = "rate limited"),
+))]
+async fn summary_svg(
+    State(s): State<AppState>,
+    Path(RecordingPath { id }): Path<RecordingPath>,
+) -> Result<Response, ApiError> {
+    let id = recording_id(&id)?;
+    let recording = fetch_recording(&s, &id).await?;
+    let title = id.to_string();
+    let svg = tokio::task::spawn_blocking(move || crate::summary::plot_svg(&recording, &title))
+        .await
+        .map_err(|e| ApiError::BadGateway(e.to_string()))?;
+    Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg).into_response())
+}
+
+/// What a command route answers.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct CommandSent {
+    /// The station.
+    pub station: String,
+    /// `estop` or `acknowledge`.
+    pub command: String,
+    /// The command's sequence number from this service.
+    pub seq: u32,
+}
+
+async fn send_command(
+    s: &AppState,
+    id: &str,
+    command: ControlCommand,
+    name: &str,
+) -> Result<(StatusCode, Json<CommandSent>), ApiError> {
+    let id: StationId = id
+        .parse()
+        .map_err(|e| ApiError::BadRequest(format!("station id {id:?}: {e}")))?;
+    if s.snapshot(|r, now| r.station(now, &id)).is_none() {
+        return Err(ApiError::NotFound(format!("no station {id}")));
+    }
+    let seq = s.command_seq.fetch_add(1, Ordering::Relaxed);
+    let frame = Frame::encode(1, &Message::Control(ControlMessage { seq, command }))
+        .map_err(|e| ApiError::BadGateway(format!("encoding the command: {e}")))?;
+    let key = id
+        .key(protocol::keyexpr::Stream::Command)
+        .ok_or_else(|| ApiError::BadRequest(format!("station id {id}")))?;
+    s.session()?
+        .put(key, frame.as_slice().to_vec())
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .priority(zenoh::qos::Priority::InteractiveHigh)
+        .await
+        .map_err(|e| ApiError::BadGateway(format!("zenoh: {e}")))?;
+    tracing::warn!(station = %id, command = name, seq, "operator command sent");
+    Ok((
+        StatusCode::ACCEPTED,
+        Json(CommandSent {
+            station: id.to_string(),
+            command: name.to_owned(),
+            seq,
+        }),
+    ))
+}
+
+/// Emergency stop: the station latches SafeHold until acknowledged. Watch its status.
+#[utoipa::path(post, path = "/api/stations/{id}/estop", params(StationPath),
+    security(("bearer" = [])),
+    responses(
+        (status = 202, body = CommandSent, description = "sent over Zenoh (reliable)"),
+        (status = 400, body = ErrorBody, description = "malformed id"),
+        (status = 401, body = ErrorBody, description = "no or wrong bearer token"),
+        (status = 404, body = ErrorBody, description = "no such station"),
+        (status = 413, body = ErrorBody, description = "body too large"),
+        (status = 429, body = ErrorBody, description = "rate limited"),
+    ))]
+async fn estop(
+    State(s): State<AppState>,
+    Path(StationPath { id }): Path<StationPath>,
+) -> Result<(StatusCode, Json<CommandSent>), ApiError> {
+    send_command(&s, &id, ControlCommand::EStop, "estop").await
+}
+
+/// Acknowledges a latched fault or e-stop: the station may re-align and engage.
+#[utoipa::path(post, path = "/api/stations/{id}/acknowledge", params(StationPath),
+    security(("bearer" = [])),
+    responses(
+        (status = 202, body = CommandSent, description = "sent over Zenoh (reliable)"),
+        (status = 400, body = ErrorBody, description = "malformed id"),
+        (status = 401, body = ErrorBody, description = "no or wrong bearer token"),
+        (status = 404, body = ErrorBody, description = "no such station"),
+        (status = 413, body = ErrorBody, description = "body too large"),
+        (status = 429, body = ErrorBody, description = "rate limited"),
+    ))]
+async fn acknowledge(
+    State(s): State<AppState>,
+    Path(StationPath { id }): Path<StationPath>,
+) -> Result<(StatusCode, Json<CommandSent>), ApiError> {
+    send_command(&s, &id, ControlCommand::AcknowledgeFault, "acknowledge").await
+}
+
 /// The service's API description.
 #[derive(OpenApi)]
 #[openapi(
     info(
         title = "Telehaptic web-status",
-        description = "Station health, metrics and trials, from what the stations publish over Zenoh."
+        description = "Station health, metrics, trials and recordings, from what the stations publish and serve over Zenoh; authenticated operator commands."
     ),
-    paths(healthz, readyz, metrics, stations, station, trials, openapi),
-    components(schemas(StationView, TrialView, ErrorBody, Health, Ready))
+    paths(
+        healthz, readyz, metrics, stations, station, trials, recordings, recording, download,
+        csv, summary, summary_svg, estop, acknowledge, openapi
+    ),
+    components(schemas(
+        StationView, TrialView, ErrorBody, Health, Ready, RecordingView, RecordingInfo,
+        SummaryBody, CommandSent
+    )),
+    modifiers(&BearerScheme)
 )]
 pub struct ApiDoc;
+
+/// Declares the `bearer` security scheme the guarded routes name.
+struct BearerScheme;
+
+impl utoipa::Modify for BearerScheme {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
+        openapi
+            .components
+            .get_or_insert_with(Default::default)
+            .add_security_scheme(
+                "bearer",
+                SecurityScheme::Http(Http::new(HttpAuthScheme::Bearer)),
+            );
+    }
+}
 
 /// This document.
 #[utoipa::path(get, path = "/api/openapi.json", responses((status = 200, body = Object)))]
@@ -312,19 +694,92 @@ async fn track(State(s): State<AppState>, req: Request, next: Next) -> Response 
     response
 }
 
-/// The service's router.
-pub fn router(state: AppState) -> Router {
-    Router::new()
+/// Which limiter and whether the token applies.
+#[derive(Debug, Clone, Copy)]
+enum Guard {
+    /// Read-only status: the status limiter; the token only with `protect_status`.
+    Status,
+    /// Reads that fetch whole recordings: the heavy limiter; token as for status.
+    HeavyRead,
+    /// Control and downloads: the heavy limiter and the token.
+    Protected,
+}
+
+async fn guard(s: &AppState, class: Guard, req: Request, next: Next) -> Response {
+    let security = &s.security;
+    let limiter = match class {
+        Guard::Status => &security.status_limit,
+        Guard::HeavyRead | Guard::Protected => &security.heavy_limit,
+    };
+    if let Err(wait_s) = limiter.take(client_ip(&req), Instant::now()) {
+        return Refusal::RateLimited(wait_s).into_response();
+    }
+    if (matches!(class, Guard::Protected) || security.protect_status)
+        && let Err(refusal) = security.authorise(req.headers())
+    {
+        return refusal.into_response();
+    }
+    next.run(req).await
+}
+
+async fn guard_status(State(s): State<AppState>, req: Request, next: Next) -> Response {
+    guard(&s, Guard::Status, req, next).await
+}
+
+async fn guard_heavy_read(State(s): State<AppState>, req: Request, next: Next) -> Response {
+    guard(&s, Guard::HeavyRead, req, next).await
+}
+
+async fn guard_protected(State(s): State<AppState>, req: Request, next: Next) -> Response {
+    guard(&s, Guard::Protected, req, next).await
+}
+
+/// The service's router; `cors_origins` may call it from other browser origins.
+pub fn router(state: AppState, body_bytes: usize, cors_origins: &[String]) -> Router {
+    use axum::middleware::from_fn_with_state as with;
+    let probes = Router::new()
         .route("/healthz", get(healthz))
-        .route("/readyz", get(readyz))
+        .route("/readyz", get(readyz));
+    let status = Router::new()
+        .route("/", get(crate::live::page))
+        .route("/api/live", get(crate::live::events))
         .route("/metrics", get(metrics))
         .route("/api/stations", get(stations))
         .route("/api/stations/{id}", get(station))
         .route("/api/trials", get(trials))
+        .route("/api/recordings", get(recordings))
+        .route("/api/recordings/{id}", get(recording))
         .route("/api/openapi.json", get(openapi))
+        .route_layer(with(state.clone(), guard_status));
+    let heavy = Router::new()
+        .route("/api/recordings/{id}/summary", get(summary))
+        .route("/api/recordings/{id}/summary.svg", get(summary_svg))
+        .route_layer(with(state.clone(), guard_heavy_read));
+    let protected = Router::new()
+        .route("/api/recordings/{id}/download", get(download))
+        .route("/api/recordings/{id}/csv", get(csv))
+        .route("/api/stations/{id}/estop", post(estop))
+        .route("/api/stations/{id}/acknowledge", post(acknowledge))
+        .route_layer(with(state.clone(), guard_protected));
+    let mut app = probes
+        .merge(status)
+        .merge(heavy)
+        .merge(protected)
         .fallback(not_found)
-        .layer(axum::middleware::from_fn_with_state(state.clone(), track))
-        .with_state(state)
+        .layer(tower_http::limit::RequestBodyLimitLayer::new(body_bytes));
+    if !cors_origins.is_empty() {
+        let origins: Vec<HeaderValue> = cors_origins
+            .iter()
+            .filter_map(|o| HeaderValue::from_str(o).ok())
+            .collect();
+        app = app.layer(
+            tower_http::cors::CorsLayer::new()
+                .allow_origin(origins)
+                .allow_methods([axum::http::Method::GET, axum::http::Method::POST])
+                .allow_headers([header::AUTHORIZATION, header::CONTENT_TYPE]),
+        );
+    }
+    app.layer(with(state.clone(), track)).with_state(state)
 }
 
 #[cfg(test)]
@@ -347,19 +802,37 @@ mod tests {
     }
 
     fn state_with_one_station() -> AppState {
+        state_with(3.0)
+    }
+
+    fn state_with(heavy_per_s: f64) -> AppState {
         let mut registry = Registry::new(Duration::from_secs(2));
         let mut s = StationStatus::example();
         s.trial = "t1".into();
         registry
             .on_status(Instant::now(), SystemTime::now(), s)
             .unwrap();
-        AppState::new(registry)
+        AppState::new(
+            registry,
+            Security::new(Some(TOKEN.into()), false, 1000.0, heavy_per_s),
+        )
+    }
+
+    const TOKEN: &str = "test-token-0123456789";
+    const ALLOWED_ORIGIN: &str = "https://lab.example.org";
+
+    fn app(state: AppState) -> Router {
+        router(state, 64 * 1024, &[ALLOWED_ORIGIN.to_owned()])
+    }
+
+    async fn send(app: &Router, req: Request) -> Response {
+        app.clone().oneshot(req).await.unwrap()
     }
 
     #[tokio::test]
     async fn the_api_serves_stations_trials_and_names_bad_ids() {
         let state = state_with_one_station();
-        let app = router(state.clone());
+        let app = app(state.clone());
         let (code, list) = get_json(&app, "/api/stations").await;
         assert_eq!(code, StatusCode::OK);
         let id = list[0]["id"].as_str().unwrap().to_owned();
@@ -395,7 +868,7 @@ mod tests {
     #[tokio::test]
     async fn readiness_names_what_is_missing() {
         let state = state_with_one_station();
-        let app = router(state.clone());
+        let app = app(state.clone());
         let (code, body) = get_json(&app, "/readyz").await;
         assert_eq!(code, StatusCode::SERVICE_UNAVAILABLE);
         assert_eq!(body["missing"][0], "zenoh session");
@@ -417,7 +890,7 @@ mod tests {
 
     #[tokio::test]
     async fn the_openapi_document_describes_every_route_the_router_serves() {
-        let app = router(state_with_one_station());
+        let app = app(state_with_one_station());
         let (code, doc) = get_json(&app, "/api/openapi.json").await;
         assert_eq!(code, StatusCode::OK);
         assert!(doc["openapi"].as_str().unwrap().starts_with("3."), "{doc}");
@@ -429,20 +902,215 @@ mod tests {
             "/api/stations",
             "/api/stations/{id}",
             "/api/trials",
+            "/api/recordings",
+            "/api/recordings/{id}",
+            "/api/recordings/{id}/download",
+            "/api/recordings/{id}/csv",
+            "/api/recordings/{id}/summary",
+            "/api/recordings/{id}/summary.svg",
+            "/api/stations/{id}/estop",
+            "/api/stations/{id}/acknowledge",
             "/api/openapi.json",
         ] {
             assert!(paths.contains_key(route), "{route} not documented");
-            let (code, _) = get_json(&app, &route.replace("{id}", "t9.slave")).await;
+            let method = paths[route]
+                .as_object()
+                .unwrap()
+                .keys()
+                .next()
+                .unwrap()
+                .clone();
+            let uri = route.replace(
+                "{id}",
+                if route.contains("recordings") {
+                    "t9.slave.r1"
+                } else {
+                    "t9.slave"
+                },
+            );
+            let req = Request::builder()
+                .method(method.to_uppercase().as_str())
+                .uri(&uri)
+                .body(Body::empty())
+                .unwrap();
+            let code = send(&app, req).await.status();
             assert_ne!(code, StatusCode::METHOD_NOT_ALLOWED, "{route}");
             assert!(
                 code != StatusCode::NOT_FOUND || route.contains("{id}"),
                 "{route} documented but not served"
             );
         }
+        assert!(
+            doc["components"]["securitySchemes"]["bearer"].is_object(),
+            "the bearer scheme is declared"
+        );
         // The station schema carries the status document's own schema.
         let schemas = doc["components"]["schemas"].as_object().unwrap();
         for name in ["StationView", "StationStatus", "LoopStatus", "ErrorBody"] {
             assert!(schemas.contains_key(name), "{name} missing");
         }
+    }
+    fn post(uri: &str, token: Option<&str>, body: Vec<u8>) -> Request {
+        let mut b = Request::post(uri).header(header::CONTENT_LENGTH, body.len());
+        if let Some(t) = token {
+            b = b.header(header::AUTHORIZATION, format!("Bearer {t}"));
+        }
+        b.body(Body::from(body)).unwrap()
+    }
+
+    #[tokio::test]
+    async fn control_and_downloads_need_the_token_and_hostile_input_is_refused() {
+        let state = state_with(100.0);
+        let app = app(state);
+        let id = "t1.slave";
+        // No token, a wrong one: 401 with a Bearer challenge.
+        for token in [None, Some("wrong-token-0123456789")] {
+            let r = send(
+                &app,
+                post(&format!("/api/stations/{id}/estop"), token, vec![]),
+            )
+            .await;
+            assert_eq!(r.status(), StatusCode::UNAUTHORIZED, "{token:?}");
+            assert_eq!(r.headers()[header::WWW_AUTHENTICATE], "Bearer");
+        }
+        let r = send(
+            &app,
+            Request::get("/api/recordings/t1.slave.r1/download")
+                .body(Body::empty())
+                .unwrap(),
+        )
+        .await;
+        assert_eq!(r.status(), StatusCode::UNAUTHORIZED);
+        // With the token: the station is known, but this test has no Zenoh session.
+        let r = send(
+            &app,
+            post(
+                &format!("/api/stations/{id}/acknowledge"),
+                Some(TOKEN),
+                vec![],
+            ),
+        )
+        .await;
+        assert_eq!(r.status(), StatusCode::SERVICE_UNAVAILABLE);
+        let r = send(
+            &app,
+            post("/api/stations/nobody.master/estop", Some(TOKEN), vec![]),
+        )
+        .await;
+        assert_eq!(r.status(), StatusCode::NOT_FOUND);
+        // Path traversal in a recording id: 400, authenticated or on the open route.
+        for uri in [
+            "/api/recordings/..%2F..%2Fetc%2Fpasswd",
+            "/api/recordings/t1.slave...%2Fx",
+            "/api/recordings/t1.slave.x.mcap",
+        ] {
+            let (code, body) = get_json(&app, uri).await;
+            assert_eq!(code, StatusCode::BAD_REQUEST, "{uri}: {body}");
+        }
+        let mut req = Request::get("/api/recordings/..%2Fx.slave.y/download")
+            .body(Body::empty())
+            .unwrap();
+        req.headers_mut().insert(
+            header::AUTHORIZATION,
+            format!("Bearer {TOKEN}").parse().unwrap(),
+        );
+        assert_eq!(send(&app, req).await.status(), StatusCode::BAD_REQUEST);
+        // A 1 MB body: 413 before anything reads it, token or not.
+        for token in [None, Some(TOKEN)] {
+            let r = send(
+                &app,
+                post(
+                    &format!("/api/stations/{id}/estop"),
+                    token,
+                    vec![b'x'; 1 << 20],
+                ),
+            )
+            .await;
+            assert_eq!(r.status(), StatusCode::PAYLOAD_TOO_LARGE, "{token:?}");
+        }
+    }
+
+    #[tokio::test]
+    async fn heavy_routes_are_rate_limited_per_client() {
+        let app = app(state_with_one_station());
+        // Three a second, bursts of three: the fourth summary in a row is refused.
+        let mut codes = Vec::new();
+        for _ in 0..4 {
+            let (code, _) = get_json(&app, "/api/recordings/t1.slave.r1/summary").await;
+            codes.push(code);
+        }
+        assert!(
+            codes[..3]
+                .iter()
+                .all(|c| *c != StatusCode::TOO_MANY_REQUESTS),
+            "{codes:?}"
+        );
+        let r = send(
+            &app,
+            Request::get("/api/recordings/t1.slave.r1/summary")
+                .body(Body::empty())
+                .unwrap(),
+        )
+        .await;
+        assert_eq!(r.status(), StatusCode::TOO_MANY_REQUESTS);
+        assert!(r.headers().contains_key(header::RETRY_AFTER));
+        // The status routes have their own, larger budget.
+        let (code, _) = get_json(&app, "/api/stations").await;
+        assert_eq!(code, StatusCode::OK);
+    }
+
+    #[tokio::test]
+    async fn cross_origin_access_is_granted_to_configured_origins_only() {
+        let app = app(state_with_one_station());
+        let preflight = |origin: &str| {
+            Request::builder()
+                .method("OPTIONS")
+                .uri("/api/stations/t1.slave/estop")
+                .header(header::ORIGIN, origin)
+                .header(header::ACCESS_CONTROL_REQUEST_METHOD, "POST")
+                .header(header::ACCESS_CONTROL_REQUEST_HEADERS, "authorization")
+                .body(Body::empty())
+                .unwrap()
+        };
+        let ok = send(&app, preflight(ALLOWED_ORIGIN)).await;
+        assert_eq!(
+            ok.headers()[header::ACCESS_CONTROL_ALLOW_ORIGIN],
+            ALLOWED_ORIGIN
+        );
+        let other = send(&app, preflight("https://evil.example")).await;
+        assert!(
+            !other
+                .headers()
+                .contains_key(header::ACCESS_CONTROL_ALLOW_ORIGIN)
+        );
+    }
+
+    #[tokio::test]
+    async fn the_live_page_and_its_event_stream_show_the_stations() {
+        let app = app(state_with_one_station());
+        let r = send(&app, Request::get("/").body(Body::empty()).unwrap()).await;
+        assert_eq!(r.status(), StatusCode::OK);
+        let html = axum::body::to_bytes(r.into_body(), 1 << 20).await.unwrap();
+        let html = String::from_utf8(html.to_vec()).unwrap();
+        assert!(
+            html.contains("new EventSource(\"/api/live\")"),
+            "the page subscribes"
+        );
+        let r = send(&app, Request::get("/api/live").body(Body::empty()).unwrap()).await;
+        assert_eq!(r.headers()[header::CONTENT_TYPE], "text/event-stream");
+        let mut body = r.into_body().into_data_stream();
+        use futures_util::StreamExt;
+        let first = tokio::time::timeout(Duration::from_secs(2), body.next())
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap();
+        let text = String::from_utf8(first.to_vec()).unwrap();
+        assert!(text.starts_with("event: stations\ndata: "), "{text}");
+        let json: serde_json::Value =
+            serde_json::from_str(text.trim_start_matches("event: stations\ndata: ").trim())
+                .unwrap();
+        assert_eq!(json[0]["id"], "t1.slave");
+        assert_eq!(json[0]["trace"][0]["position_m"], 1e-3);
     }
 }

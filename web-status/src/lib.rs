@@ -12,5 +12,9 @@
 pub mod config;
 pub mod discovery;
 pub mod http;
+pub mod live;
 pub mod prometheus;
+pub mod recordings;
 pub mod registry;
+pub mod security;
+pub mod summary;

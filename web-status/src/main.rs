@@ -14,13 +14,15 @@ use clap::Parser;
 use web_status::config::WebStatusConfig;
 use web_status::http::{AppState, router};
 use web_status::registry::Registry;
+use web_status::security::Security;
 
 /// Serves station health, Prometheus metrics and a JSON API, from what the stations publish
 /// over Zenoh.
 #[derive(Debug, Parser)]
 #[command(version)]
 struct Args {
-    /// The service's configuration (TOML: `listen`, `stale_after_s`, `[zenoh]`).
+    /// The service's configuration (TOML: `listen`, `stale_after_s`, `[zenoh]`, `[auth]`,
+    /// `[limits]`, `[cors]`); the bearer token may also come from `TELEHAPTIC_WEB_TOKEN`.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Overrides the configuration's listen address.
@@ -61,7 +63,30 @@ async fn main() -> Result<()> {
     if let Some(listen) = args.listen {
         config.listen = listen;
     }
-    let state = AppState::new(Registry::new(Duration::from_secs_f64(config.stale_after_s)));
+    let token = config
+        .auth
+        .token(std::env::var(web_status::config::TOKEN_ENV).ok())
+        .context("web-status bearer token")?;
+    if token.is_none() {
+        tracing::warn!(
+            "no bearer token configured (auth.token_file or {}): control and downloads are refused",
+            web_status::config::TOKEN_ENV
+        );
+    }
+    let security = Security::new(
+        token,
+        config.auth.protect_status,
+        config.limits.status_per_s,
+        config.limits.heavy_per_s,
+    );
+    let state = AppState::new(
+        Registry::new(Duration::from_secs_f64(config.stale_after_s)),
+        security,
+    )
+    .with_limits(
+        Duration::from_secs_f64(config.limits.query_timeout_s),
+        config.limits.export_bytes,
+    );
     let discovery = web_status::discovery::start(&config.zenoh, &state)
         .await
         .context("joining Zenoh")?;
@@ -71,12 +96,21 @@ async fn main() -> Result<()> {
     tracing::info!(
         address = %listener.local_addr()?,
         zenoh = ?config.zenoh.connect,
+        token = state.security.has_token(),
         "web-status serving"
     );
-    axum::serve(listener, router(state))
-        .with_graceful_shutdown(shutdown_signal())
-        .await
-        .context("serving HTTP")?;
+    let app = router(
+        state.clone(),
+        config.limits.body_bytes,
+        &config.cors.allowed_origins,
+    );
+    axum::serve(
+        listener,
+        app.into_make_service_with_connect_info::<SocketAddr>(),
+    )
+    .with_graceful_shutdown(shutdown_signal())
+    .await
+    .context("serving HTTP")?;
     drop(discovery);
     Ok(())
 }

@@ -7,14 +7,14 @@
 //! configured age: a station that hangs without leaving Zenoh goes stale, one that exits
 //! loses its token at once.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::fmt;
 use std::str::FromStr;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use protocol::Role;
 use protocol::keyexpr::{KeyError, PREFIX, TrialName};
-use protocol::status::{STATUS_SCHEMA, StationStatus};
+use protocol::status::{STATUS_SCHEMA, StationStatus, TracePoint};
 use serde::Serialize;
 
 /// A station: its trial and role.
@@ -73,6 +73,16 @@ impl StationId {
     }
 }
 
+impl StationId {
+    /// The key of one of this station's streams, e.g. its `…/command` key (`None` cannot
+    /// happen for an id built by this module, whose trial names are validated).
+    #[must_use]
+    pub fn key(&self, stream: protocol::keyexpr::Stream) -> Option<String> {
+        let trial = TrialName::new(&self.trial).ok()?;
+        Some(protocol::keyexpr::StationKey::new(trial, self.role, stream).to_string())
+    }
+}
+
 impl fmt::Display for StationId {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{}.{}", self.trial, self.role.as_str())
@@ -110,6 +120,36 @@ struct Entry {
     last_heard: Instant,
     last_heard_wall: SystemTime,
     statuses: u64,
+    /// The last [`LIVE_TRACE_POINTS`] trace points, for the live page.
+    trace: VecDeque<TracePoint>,
+}
+
+/// Trace points kept per station for the live page (5 s at the stations' 100 Hz).
+pub const LIVE_TRACE_POINTS: usize = 500;
+
+/// A station on the live page: its state and timing, and its recent trace.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LiveStation {
+    /// `<trial>.<role>`.
+    pub id: String,
+    /// Safety state, if a status arrived.
+    pub state: Option<String>,
+    /// Latched fault.
+    pub fault: Option<String>,
+    /// Liveliness token present.
+    pub alive: bool,
+    /// No recent status.
+    pub stale: bool,
+    /// Loop rate (Hz), lateness p99 (µs), round trip (µs), samples lost.
+    pub rate_hz: Option<f64>,
+    /// See `rate_hz`.
+    pub lateness_p99_us: Option<f64>,
+    /// See `rate_hz`.
+    pub rtt_us: Option<f64>,
+    /// See `rate_hz`.
+    pub samples_lost: Option<u64>,
+    /// The recent trace, oldest first.
+    pub trace: Vec<TracePoint>,
 }
 
 /// The registry of every station heard of.
@@ -185,6 +225,7 @@ impl Registry {
             last_heard: now,
             last_heard_wall: wall,
             statuses: 0,
+            trace: VecDeque::with_capacity(LIVE_TRACE_POINTS),
         });
         e.last_heard = now;
         e.last_heard_wall = wall;
@@ -208,6 +249,21 @@ impl Registry {
         };
         let id = accepted.inspect_err(|_| self.statuses_rejected += 1)?;
         let e = self.entry(id, now, wall);
+        // A new trial run restarts the station's clock: its old trace no longer lines up.
+        if e.trace.back().is_some_and(|last| {
+            status
+                .trace
+                .first()
+                .is_some_and(|p| p.time_ns < last.time_ns)
+        }) {
+            e.trace.clear();
+        }
+        for p in &status.trace {
+            if e.trace.len() == LIVE_TRACE_POINTS {
+                e.trace.pop_front();
+            }
+            e.trace.push_back(*p);
+        }
         e.status = Some(status);
         e.statuses += 1;
         Ok(())
@@ -251,6 +307,30 @@ impl Registry {
         self.stations
             .iter()
             .map(|(id, e)| self.view(now, id, e))
+            .collect()
+    }
+
+    /// Every station for the live page.
+    #[must_use]
+    pub fn live(&self, now: Instant) -> Vec<LiveStation> {
+        self.stations
+            .iter()
+            .map(|(id, e)| {
+                let v = self.view(now, id, e);
+                let s = e.status.as_ref();
+                LiveStation {
+                    id: v.id,
+                    state: s.map(|s| s.state.clone()),
+                    fault: s.and_then(|s| s.fault.clone()),
+                    alive: v.alive,
+                    stale: v.stale,
+                    rate_hz: s.map(|s| s.timing.rate_hz),
+                    lateness_p99_us: s.map(|s| s.timing.lateness_p99_us),
+                    rtt_us: s.and_then(|s| s.link.rtt_us),
+                    samples_lost: s.map(|s| s.link.samples_lost),
+                    trace: e.trace.iter().copied().collect(),
+                }
+            })
             .collect()
     }
 
