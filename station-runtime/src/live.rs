@@ -194,6 +194,9 @@ pub enum LiveError {
 struct Shared {
     sent: AtomicU64,
     received: AtomicU64,
+    /// Gaps in the received samples' sequence numbers (counted by the link thread as frames
+    /// arrive: the loop uses only the newest sample each period, so it cannot tell).
+    lost: AtomicU64,
     rejected: AtomicU64,
     ring_drops: AtomicU64,
     record_overflows: AtomicU64,
@@ -242,6 +245,7 @@ fn pump<L: Link>(
     let name = role_name(role);
     let start = Instant::now();
     let mut handshake = Handshake::new(hello);
+    let mut last_seq: Option<u32> = None;
     let mut received = Message::Heartbeat(Heartbeat {
         seq: 0,
         sender_time_ns: 0,
@@ -267,6 +271,7 @@ fn pump<L: Link>(
                 Ok(_) => {
                     if let Message::Sample(s) = &received {
                         shared.received.fetch_add(1, Ordering::Relaxed);
+                        last_seq = Some(count_lost(last_seq, s.seq, &shared.lost));
                         handshake.on_sample();
                         if handshake.paired() && incoming.push(*s).is_err() {
                             shared.ring_drops.fetch_add(1, Ordering::Relaxed);
@@ -341,6 +346,25 @@ fn pump<L: Link>(
     }
 }
 
+/// Counts the samples skipped between the newest sequence number seen (`last`) and `seq`,
+/// and returns the new newest. A duplicate or a sample reordered by a few is not counted and
+/// does not move the newest; a jump far back is a restarted peer and starts counting afresh.
+fn count_lost(last: Option<u32>, seq: u32, lost: &AtomicU64) -> u32 {
+    const RESTART_JUMP: u32 = 10_000;
+    let Some(prev) = last else { return seq };
+    let forward = seq.wrapping_sub(prev);
+    if forward == 0 {
+        prev
+    } else if forward < u32::MAX / 2 {
+        lost.fetch_add(u64::from(forward - 1), Ordering::Relaxed);
+        seq
+    } else if prev.wrapping_sub(seq) > RESTART_JUMP {
+        seq
+    } else {
+        prev
+    }
+}
+
 /// Applies a control command from the peer or an operator: e-stop latches through the
 /// supervisor; acknowledge clears the e-stop request and the latched fault.
 fn take_command(command: ControlCommand, from: &'static str, name: &'static str, shared: &Shared) {
@@ -406,7 +430,6 @@ struct Monitor {
     peak_force_n: f64,
     peak_contact_n: Option<f64>,
     rtt: DurationHistogram,
-    lost: u64,
     // The status interval's figures.
     window_lateness: DurationHistogram,
     window_err_sq: f64,
@@ -457,12 +480,6 @@ impl Monitor {
             }
             if let Some(w) = self.writer.as_mut() {
                 w.write_event(&event)?;
-            }
-        }
-        if let (Some(prev), Some(seq)) = (self.last.and_then(|p| p.remote_seq), r.remote_seq) {
-            let gap = seq.wrapping_sub(prev);
-            if gap > 1 && gap < u32::MAX / 2 {
-                self.lost += u64::from(gap - 1);
             }
         }
         let err = match self.role {
@@ -537,7 +554,7 @@ impl Monitor {
                 remote_age_us: last.remote_age_s.map(|s| s * 1e6),
                 samples_sent: shared.sent.load(Ordering::Relaxed),
                 samples_received: shared.received.load(Ordering::Relaxed),
-                samples_lost: self.lost,
+                samples_lost: shared.lost.load(Ordering::Relaxed),
             },
             tracking: TrackingStatus {
                 position_rms_error_m: (self.window_err_sq / self.window_n.max(1) as f64).sqrt(),
@@ -679,7 +696,6 @@ where
         peak_force_n: 0.0,
         peak_contact_n: None,
         rtt: DurationHistogram::new(),
-        lost: 0,
         window_lateness: DurationHistogram::new(),
         window_err_sq: 0.0,
         window_n: 0,
@@ -824,6 +840,21 @@ pub fn wire_role(role: Role) -> protocol::Role {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lost_samples_are_the_forward_gaps_in_sequence_numbers() {
+        let lost = AtomicU64::new(0);
+        let mut last = None;
+        for seq in [10, 11, 14, 13, 14, 15, 20] {
+            last = Some(count_lost(last, seq, &lost));
+        }
+        // 12 and 13 skipped at 14 (13 arriving late is not un-counted), 16–19 at 20.
+        assert_eq!(lost.load(Ordering::Relaxed), 2 + 4);
+        assert_eq!(last, Some(20));
+        assert_eq!(count_lost(Some(50_000), 3, &lost), 3, "a restarted peer");
+        assert_eq!(count_lost(Some(u32::MAX), 1, &lost), 1, "wraps forward");
+        assert_eq!(lost.load(Ordering::Relaxed), 7);
+    }
     use crate::core::{Compensation, PassivityConfig, simulated_cores};
     use crate::handshake::PROTOCOL_VERSION;
     use crate::supervisor::SafetyLimits;

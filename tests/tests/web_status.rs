@@ -1,11 +1,17 @@
 //! web-status against real stations over Zenoh on loopback: discovery by liveliness and
 //! status, every endpoint over HTTP, and `/metrics` read by the official Prometheus text
-//! parser (`prometheus_client` from PyPI, `tests/python/check_web_status.py`); then
+//! parser (`prometheus_client` from PyPI, `tests/python/check_web_status.py`); a recording a
+//! station keeps in its own directory listed, downloaded byte for byte, exported and
+//! summarised through Zenoh; what must be refused (401, 400, 413); an e-stop and its
+//! acknowledgement; the live page in headless Chromium (`tests/python/live_page.py`); then
 //! `schemathesis` (PyPI) runs against the OpenAPI document while the trial is still running.
 
 use std::process::{Command, Stdio};
 
-use telehaptic_tests::{StationPair, free_port, python_dir, summary, workspace_binary};
+use telehaptic_tests::{StationPair, free_port, python_dir, recordings, summary, workspace_binary};
+
+/// The bearer token the test's web-status is given through its environment.
+const TOKEN: &str = "web-status-test-token-42";
 
 /// A script the Python packages installed (their `bin` directory need not be on `PATH`).
 fn python_script(name: &str) -> std::path::PathBuf {
@@ -32,27 +38,78 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
         ),
     )
     .unwrap();
+    // A first, short trial leaves one finished recording in each station's own directory.
+    let (pre_slave, pre_master) = (
+        pair.slave(&["--seconds", "3"])
+            .spawn()
+            .expect("slave-station"),
+        pair.master(&["--seconds", "2.5"])
+            .spawn()
+            .expect("master-station"),
+    );
+    let _ = summary("pre-trial slave", &pre_slave.wait_with_output().unwrap());
+    let _ = summary("pre-trial master", &pre_master.wait_with_output().unwrap());
+    let kept = recordings(&pair.dir, "slave");
+    assert_eq!(kept.len(), 1, "{kept:?}");
+    let recording_id = format!(
+        "{}.slave.{}",
+        pair.trial,
+        kept[0].file_stem().unwrap().to_str().unwrap()
+    );
+    // web-status runs elsewhere, with no path to any recordings directory: only Zenoh.
+    let web_dir = pair.dir.join("web-status-cwd");
+    std::fs::create_dir_all(&web_dir).unwrap();
     let mut web = Command::new(workspace_binary("web-status", "web-status"))
         .arg("--config")
         .arg(&config)
+        .current_dir(&web_dir)
+        .env("TELEHAPTIC_WEB_TOKEN", TOKEN)
         .stderr(Stdio::piped())
         .spawn()
         .expect("web-status");
     let slave = pair
-        .slave(&["--seconds", "15", "--no-record"])
+        .slave(&["--seconds", "46"])
         .spawn()
         .expect("slave-station");
     let master = pair
-        .master(&["--seconds", "14", "--no-record"])
+        .master(&["--seconds", "45"])
         .spawn()
         .expect("master-station");
+    let trial_start = std::time::Instant::now();
+    let downloaded = pair.dir.join("downloaded.mcap");
     let check = Command::new("python3")
         .arg(python_dir().join("check_web_status.py"))
         .arg(format!("http://127.0.0.1:{http_port}"))
         .arg(&pair.trial)
-        .arg("6")
+        .arg("8")
+        .arg(TOKEN)
+        .arg(&recording_id)
+        .arg(&downloaded)
         .output()
         .expect("python3 with prometheus_client (.ci/run installs it)");
+
+    eprintln!(
+        "checks done at {:.1} s",
+        trial_start.elapsed().as_secs_f64()
+    );
+    // The live page in a real browser, while the trial runs (after the checks: Chromium on
+    // two cores slows everything else down).
+    let screenshot = std::env::var_os("TELEHAPTIC_SCREENSHOT")
+        .map_or_else(|| pair.dir.join("live-page.png"), std::path::PathBuf::from);
+    // At the lowest CPU priority, so that Chromium starting up does not starve web-status.
+    let browser = Command::new("nice")
+        .args(["-n", "19", "python3"])
+        .arg(python_dir().join("live_page.py"))
+        .arg(format!("http://127.0.0.1:{http_port}"))
+        .arg(format!("{}.slave", pair.trial))
+        .arg(&screenshot)
+        .arg("25")
+        .output()
+        .expect("python3 with selenium, and Debian's chromium and chromium-driver (.ci/run installs them)");
+    eprintln!(
+        "browser done at {:.1} s",
+        trial_start.elapsed().as_secs_f64()
+    );
     // The API against its own OpenAPI document, with the trial running.
     let schemathesis = Command::new(python_script("schemathesis"))
         .args(["run", "--max-examples", "30", "--seed", "1"])
@@ -74,6 +131,13 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
         check.status.success(),
         "{report}\n{}",
         String::from_utf8_lossy(&check.stderr)
+    );
+    let seen = String::from_utf8_lossy(&browser.stdout);
+    eprintln!("check: {report}\nbrowser: {seen}\nmaster: {m}\nslave: {s}");
+    assert!(
+        browser.status.success(),
+        "{seen}\n{}",
+        String::from_utf8_lossy(&browser.stderr)
     );
     assert!(
         schemathesis.status.success(),
@@ -159,10 +223,79 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
             .any(|k| k.starts_with("telehaptic_http_requests_total{code=200,route=/api/stations}")),
         "HTTP requests are counted"
     );
-    // Both stations ran their trial undisturbed, and web-status shut down cleanly.
+    // The recordings, from the stations over Zenoh: both stations' files are listed (the
+    // pre-trial's and the running trial's), and the pre-trial slave's downloads byte for byte.
+    assert_eq!(v["recordings"]["code"], 200, "{}", v["recordings"]);
+    let listed: Vec<&str> = v["recordings"]["list"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["id"].as_str().unwrap())
+        .collect();
+    assert!(listed.contains(&recording_id.as_str()), "{listed:?}");
+    assert_eq!(listed.len(), 4, "two per station: {listed:?}");
+    let info = &v["recording"]["body"];
+    assert_eq!(info["finished"], true, "{info}");
+    assert_eq!(info["metadata"]["trial"]["role"], "slave", "{info}");
+    assert_eq!(v["download"]["code"], 200, "{}", v["download"]);
+    assert_eq!(
+        std::fs::read(&downloaded).unwrap(),
+        std::fs::read(&kept[0]).unwrap(),
+        "the download is the station's file, byte for byte"
+    );
+    let periods = telehaptic_tests::python_read_recording(&downloaded)["periods"]
+        .as_u64()
+        .unwrap();
+    assert_eq!(v["csv"]["code"], 200);
+    assert_eq!(v["csv"]["rows"].as_u64(), Some(periods), "{}", v["csv"]);
+    assert_eq!(v["csv"]["header"][0], "time_ns");
+    assert_eq!(v["summary"]["code"], 200, "{}", v["summary"]);
+    assert_eq!(
+        v["summary"]["body"]["summary"]["periods"].as_u64(),
+        Some(periods)
+    );
+    assert_eq!(
+        (v["svg"]["code"].as_u64(), v["svg"]["polylines"].as_u64()),
+        (Some(200), Some(6))
+    );
+    // Refusals.
+    let refused = &v["refused"];
+    for (what, code) in [
+        ("estop_without_token", 401),
+        ("estop_wrong_token", 401),
+        ("download_without_token", 401),
+        ("csv_without_token", 401),
+        ("traversal", 400),
+        ("traversal_download", 400),
+        ("megabyte_body", 413),
+    ] {
+        assert_eq!(refused[what].as_u64(), Some(code), "{what}: {refused}");
+    }
+    // The e-stop latched at the slave and its acknowledgement let it engage again.
+    assert_eq!(v["estop"]["code"], 202, "{}", v["estop"]);
+    assert_eq!(v["estop"]["latched"], true, "{}", v["estop"]);
+    assert_eq!(v["acknowledge"]["engaged"], true, "{}", v["acknowledge"]);
+    // The browser saw the slave engaged and its plots redrawn as events arrived.
+    let b: serde_json::Value = serde_json::from_str(&seen).unwrap();
+    assert_eq!(b["engaged"], true, "{b}");
+    let updates = b["updates"].as_array().unwrap();
+    assert!(
+        updates[1].as_u64() > updates[0].as_u64(),
+        "the plots keep updating: {b}"
+    );
+    let png = std::fs::read(&screenshot).unwrap();
+    assert!(
+        png.starts_with(b"\x89PNG") && png.len() > 10_000,
+        "{} bytes",
+        png.len()
+    );
+    // Both stations ran one session each (the slave's e-stop, acknowledgement and
+    // re-alignment are three more transitions than a plain trial's), and web-status shut down
+    // cleanly.
     for (name, v) in [("master", &m), ("slave", &s)] {
         assert_eq!(v["sessions"].as_u64(), Some(1), "{name}: {v}");
         assert_ne!(v["state"].as_str(), Some("faulted"), "{name}: {v}");
     }
+    assert!(s["transitions"].as_u64().unwrap() >= 5, "{s}");
     assert!(web_exit.success(), "web-status exit {web_exit:?}");
 }

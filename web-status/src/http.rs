@@ -707,17 +707,19 @@ enum Guard {
 
 async fn guard(s: &AppState, class: Guard, req: Request, next: Next) -> Response {
     let security = &s.security;
+    // Authentication first: a request without the token costs no work and no one else's
+    // budget, and is told 401 rather than 429.
+    if (matches!(class, Guard::Protected) || security.protect_status)
+        && let Err(refusal) = security.authorise(req.headers())
+    {
+        return refusal.into_response();
+    }
     let limiter = match class {
         Guard::Status => &security.status_limit,
         Guard::HeavyRead | Guard::Protected => &security.heavy_limit,
     };
     if let Err(wait_s) = limiter.take(client_ip(&req), Instant::now()) {
         return Refusal::RateLimited(wait_s).into_response();
-    }
-    if (matches!(class, Guard::Protected) || security.protect_status)
-        && let Err(refusal) = security.authorise(req.headers())
-    {
-        return refusal.into_response();
     }
     next.run(req).await
 }

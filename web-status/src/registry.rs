@@ -5,7 +5,8 @@
 //! names are `[a-z0-9_-]`, so the dot is unambiguous). It is **alive** while its Zenoh
 //! liveliness token is present, and **stale** when its last status is older than the
 //! configured age: a station that hangs without leaving Zenoh goes stale, one that exits
-//! loses its token at once.
+//! loses its token at once. A status arriving marks the station alive again (seen after a
+//! station restarts under a running service: its new token was not always reported).
 
 use std::collections::{BTreeMap, VecDeque};
 use std::fmt;
@@ -249,6 +250,9 @@ impl Registry {
         };
         let id = accepted.inspect_err(|_| self.statuses_rejected += 1)?;
         let e = self.entry(id, now, wall);
+        // A station that publishes is in Zenoh, even if its token's re-appearance after a
+        // restart was not seen (the liveliness subscriber may miss it across a reconnect).
+        e.alive = true;
         // A new trial run restarts the station's clock: its old trace no longer lines up.
         if e.trace.back().is_some_and(|last| {
             status
