@@ -114,6 +114,8 @@ pub struct StationPair {
     slave_cfg: std::path::PathBuf,
     /// The slave's Zenoh endpoint, for clients.
     pub slave_endpoint: String,
+    /// The master's Zenoh endpoint, for clients.
+    pub master_endpoint: String,
 }
 
 impl StationPair {
@@ -133,6 +135,7 @@ impl StationPair {
             slave_cfg: station_config(&dir, "slave", slave_port, None),
             master_cfg: station_config(&dir, "master", master_port, Some(slave_port)),
             slave_endpoint: format!("tcp/127.0.0.1:{slave_port}"),
+            master_endpoint: format!("tcp/127.0.0.1:{master_port}"),
             trial: format!("{tag}-{}", std::process::id()),
             dir,
             master_bin,

@@ -33,8 +33,10 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
     std::fs::write(
         &config,
         format!(
-            "listen = \"127.0.0.1:{http_port}\"\n[zenoh]\nconnect = [{:?}]\n",
-            pair.slave_endpoint
+            // Connected to both stations, as the default configuration is: a master found only
+            // through the slave's gossip came and went under load in debug builds.
+            "listen = \"127.0.0.1:{http_port}\"\n[zenoh]\nconnect = [{:?}, {:?}]\n",
+            pair.slave_endpoint, pair.master_endpoint
         ),
     )
     .unwrap();
