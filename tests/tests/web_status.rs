@@ -66,7 +66,9 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
         .arg(&config)
         .current_dir(&web_dir)
         .env("TELEHAPTIC_WEB_TOKEN", TOKEN)
-        .stderr(Stdio::piped())
+        // To a file: a pipe nobody reads fills up, and then every log line blocks the thread
+        // that writes it (Zenoh's, in web-status) — the stations seemed to vanish.
+        .stderr(std::fs::File::create(pair.dir.join("web-status.log")).unwrap())
         .spawn()
         .expect("web-status");
     let slave = pair
@@ -78,6 +80,24 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
         .spawn()
         .expect("master-station");
     let trial_start = std::time::Instant::now();
+    // The live page in a real browser, first, while the trial runs (Chromium waits for the
+    // slave to engage itself).
+    let screenshot = std::env::var_os("TELEHAPTIC_SCREENSHOT")
+        .map_or_else(|| pair.dir.join("live-page.png"), std::path::PathBuf::from);
+    // At the lowest CPU priority, so that Chromium starting up does not starve web-status.
+    let browser = Command::new("nice")
+        .args(["-n", "19", "python3"])
+        .arg(python_dir().join("live_page.py"))
+        .arg(format!("http://127.0.0.1:{http_port}"))
+        .arg(format!("{}.slave", pair.trial))
+        .arg(&screenshot)
+        .arg("30")
+        .output()
+        .expect("python3 with selenium, and Debian's chromium and chromium-driver (.ci/run installs them)");
+    eprintln!(
+        "browser done at {:.1} s",
+        trial_start.elapsed().as_secs_f64()
+    );
     let downloaded = pair.dir.join("downloaded.mcap");
     let check = Command::new("python3")
         .arg(python_dir().join("check_web_status.py"))
@@ -94,20 +114,6 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
         "checks done at {:.1} s",
         trial_start.elapsed().as_secs_f64()
     );
-    // The live page in a real browser, while the trial runs (after the checks: Chromium on
-    // two cores slows everything else down).
-    let screenshot = std::env::var_os("TELEHAPTIC_SCREENSHOT")
-        .map_or_else(|| pair.dir.join("live-page.png"), std::path::PathBuf::from);
-    // At the lowest CPU priority, so that Chromium starting up does not starve web-status.
-    let browser = Command::new("nice")
-        .args(["-n", "19", "python3"])
-        .arg(python_dir().join("live_page.py"))
-        .arg(format!("http://127.0.0.1:{http_port}"))
-        .arg(format!("{}.slave", pair.trial))
-        .arg(&screenshot)
-        .arg("25")
-        .output()
-        .expect("python3 with selenium, and Debian's chromium and chromium-driver (.ci/run installs them)");
     eprintln!(
         "browser done at {:.1} s",
         trial_start.elapsed().as_secs_f64()
