@@ -6,7 +6,7 @@
 //! acknowledgement; the live page in headless Chromium (`tests/python/live_page.py`); then
 //! `schemathesis` (PyPI) runs against the OpenAPI document while the trial is still running.
 
-use std::process::{Command, Stdio};
+use std::process::Command;
 
 use telehaptic_tests::{StationPair, free_port, python_dir, recordings, summary, workspace_binary};
 
