@@ -69,15 +69,34 @@ pub fn station_config(
     listen: u16,
     connect: Option<u16>,
 ) -> std::path::PathBuf {
+    station_config_at(
+        dir,
+        name,
+        &format!("tcp/127.0.0.1:{listen}"),
+        connect.map(|p| format!("tcp/127.0.0.1:{p}")).as_deref(),
+    )
+}
+
+/// The same with any Zenoh endpoints (`tcp/10.77.2.2:7447`).
+///
+/// # Panics
+/// If the file cannot be written.
+#[must_use]
+pub fn station_config_at(
+    dir: &std::path::Path,
+    name: &str,
+    listen: &str,
+    connect: Option<&str>,
+) -> std::path::PathBuf {
     let connect = connect
-        .map(|p| format!("connect = [\"tcp/127.0.0.1:{p}\"]\n"))
+        .map(|e| format!("connect = [{e:?}]\n"))
         .unwrap_or_default();
     let path = dir.join(format!("{name}.toml"));
     let recordings = dir.join(format!("{name}-recordings"));
     std::fs::write(
         &path,
         format!(
-            "[zenoh]\nlisten = [\"tcp/127.0.0.1:{listen}\"]\n{connect}\n[recording]\ndir = {:?}\n",
+            "[zenoh]\nlisten = [{listen:?}]\n{connect}\n[recording]\ndir = {:?}\n",
             recordings.display().to_string()
         ),
     )
@@ -116,6 +135,8 @@ pub struct StationPair {
     pub slave_endpoint: String,
     /// The master's Zenoh endpoint, for clients.
     pub master_endpoint: String,
+    /// Network namespaces (master's, slave's) the stations run in, if any.
+    netns: Option<(String, String)>,
 }
 
 impl StationPair {
@@ -140,11 +161,45 @@ impl StationPair {
             dir,
             master_bin,
             slave_bin,
+            netns: None,
         }
     }
 
-    fn command(&self, bin: &std::path::Path, cfg: &std::path::Path, args: &[&str]) -> Command {
-        let mut c = Command::new(bin);
+    /// A pair in network namespaces: the slave listening on `slave_listen` in `slave_ns`, the
+    /// master in `master_ns` reaching it at `master_connect` (through a relay, say).
+    #[must_use]
+    pub fn in_namespaces(
+        tag: &str,
+        (master_ns, slave_ns): (&str, &str),
+        slave_listen: &str,
+        master_listen: &str,
+        master_connect: &str,
+    ) -> Self {
+        let mut pair = Self::new(tag);
+        pair.slave_cfg = station_config_at(&pair.dir, "slave", slave_listen, None);
+        pair.master_cfg =
+            station_config_at(&pair.dir, "master", master_listen, Some(master_connect));
+        pair.slave_endpoint = slave_listen.to_owned();
+        pair.master_endpoint = master_listen.to_owned();
+        pair.netns = Some((master_ns.to_owned(), slave_ns.to_owned()));
+        pair
+    }
+
+    fn command(
+        &self,
+        bin: &std::path::Path,
+        cfg: &std::path::Path,
+        args: &[&str],
+        netns: Option<&str>,
+    ) -> Command {
+        let mut c = match netns {
+            Some(ns) => {
+                let mut c = Command::new("ip");
+                c.args(["netns", "exec", ns]).arg(bin);
+                c
+            }
+            None => Command::new(bin),
+        };
         c.args(["--trial", &self.trial, "--json", "--config"])
             .arg(cfg)
             .args(args)
@@ -156,13 +211,15 @@ impl StationPair {
     /// A `master-station` command with `args` added.
     #[must_use]
     pub fn master(&self, args: &[&str]) -> Command {
-        self.command(&self.master_bin, &self.master_cfg, args)
+        let ns = self.netns.as_ref().map(|n| n.0.as_str());
+        self.command(&self.master_bin, &self.master_cfg, args, ns)
     }
 
     /// A `slave-station` command with `args` added.
     #[must_use]
     pub fn slave(&self, args: &[&str]) -> Command {
-        self.command(&self.slave_bin, &self.slave_cfg, args)
+        let ns = self.netns.as_ref().map(|n| n.1.as_str());
+        self.command(&self.slave_bin, &self.slave_cfg, args, ns)
     }
 }
 
@@ -218,4 +275,87 @@ pub fn python_read_recording(path: &std::path::Path) -> serde_json::Value {
 pub fn monotonic_ns() -> u64 {
     let t = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC).expect("CLOCK_MONOTONIC");
     t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
+}
+
+/// Why namespace tests cannot run here, if they cannot: they need root and `ip netns`.
+#[must_use]
+pub fn netns_unavailable() -> Option<String> {
+    if !nix::unistd::Uid::effective().is_root() {
+        return Some("needs root (network namespaces); CI runs as root".into());
+    }
+    let probe = format!("th-probe-{}", std::process::id());
+    let ok = Command::new("ip")
+        .args(["netns", "add", &probe])
+        .status()
+        .is_ok_and(|s| s.success());
+    let _ = Command::new("ip").args(["netns", "del", &probe]).status();
+    (!ok).then(|| "`ip netns add` failed (iproute2 missing, or no CAP_NET_ADMIN)".into())
+}
+
+/// A child process that is killed if the test ends (or panics) before it was waited for, so a
+/// failing test leaves no station spinning on the cores the next test needs.
+#[derive(Debug)]
+pub struct Running {
+    child: Option<std::process::Child>,
+}
+
+impl Running {
+    /// Spawns `command`.
+    ///
+    /// # Panics
+    /// If it cannot be started.
+    #[must_use]
+    pub fn spawn(command: &mut Command) -> Self {
+        Self {
+            child: Some(command.spawn().expect("starting a child process")),
+        }
+    }
+
+    /// Its process id.
+    #[must_use]
+    pub fn pid(&self) -> nix::unistd::Pid {
+        let child = self.child.as_ref().expect("running");
+        nix::unistd::Pid::from_raw(i32::try_from(child.id()).expect("a pid"))
+    }
+
+    /// Sends `signal`.
+    ///
+    /// # Panics
+    /// If the signal cannot be sent.
+    pub fn signal(&self, signal: nix::sys::signal::Signal) {
+        nix::sys::signal::kill(self.pid(), signal).expect("signalling a child");
+    }
+
+    /// Asks it to stop (SIGINT: a station finishes its recording and prints its summary), then
+    /// collects what it printed.
+    ///
+    /// # Panics
+    /// If it cannot be waited for.
+    #[must_use]
+    pub fn interrupt_and_wait(self) -> std::process::Output {
+        self.signal(nix::sys::signal::Signal::SIGINT);
+        self.wait()
+    }
+
+    /// Waits for it to end by itself and collects what it printed.
+    ///
+    /// # Panics
+    /// If it cannot be waited for.
+    #[must_use]
+    pub fn wait(mut self) -> std::process::Output {
+        self.child
+            .take()
+            .expect("running")
+            .wait_with_output()
+            .expect("waiting for a child")
+    }
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.child.take() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
 }

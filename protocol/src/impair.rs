@@ -494,72 +494,59 @@ pub struct ImpairmentStats {
     pub delivered: u64,
 }
 
-/// A frame waiting for its release time.
+/// What the model decided for one frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct Pending {
-    release_ns: u64,
-    order: u64,
-    frame: Frame,
+pub enum Fate {
+    /// Lost to the loss model.
+    Lost,
+    /// Lost to an outage.
+    LostInOutage,
+    /// Delivered at `release_ns`, and a second copy at `copy_release_ns` if duplicated.
+    Deliver {
+        /// When to hand the frame over (ns, the model's clock).
+        release_ns: u64,
+        /// When to hand over its duplicate, if any.
+        copy_release_ns: Option<u64>,
+    },
 }
 
-impl PartialOrd for Pending {
-    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
-        Some(self.cmp(other))
-    }
-}
-
-impl Ord for Pending {
-    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
-        (self.release_ns, self.order).cmp(&(other.release_ns, other.order))
-    }
-}
-
-/// A link whose received samples are impaired by an [`ImpairmentProfile`]. Control frames are
-/// delayed like samples but never lost, duplicated or reordered (the channel is reliable).
-#[derive(Debug)]
-pub struct Impaired<L, C> {
-    inner: L,
-    clock: C,
+/// The impairment itself, apart from any transport: given when a frame arrived and how long
+/// it is, decides its fate. [`Impaired`] applies it in-process on a [`Link`];
+/// `telehaptic-relay` applies the same model to real UDP datagrams and TCP byte streams, so
+/// one profile means the same thing in both places.
+///
+/// Two kinds of traffic: **datagrams** ([`Self::datagram`]) are lost, duplicated, reordered and
+/// delayed independently; a **reliable stream** ([`Self::reliable`]) loses nothing and keeps
+/// its order, so a loss becomes a retransmission one round trip later (TCP's fast retransmit on
+/// a stream that keeps flowing) that everything behind it waits for, and an outage holds
+/// everything until it ends (what TCP does under the same conditions).
+#[derive(Debug, Clone)]
+pub struct ImpairmentModel {
     profile: ImpairmentProfile,
     rng: Pcg64Mcg,
     start_ns: Option<u64>,
     bad_state: bool,
     trace_index: usize,
-    next_order: u64,
     link_free_ns: u64,
-    samples: BinaryHeap<Reverse<Pending>>,
-    control: BinaryHeap<Reverse<Pending>>,
-    last_control_release_ns: u64,
+    last_reliable_ns: u64,
     stats: ImpairmentStats,
 }
 
-/// Frames the deadline queue holds before it has to grow.
-const QUEUE_CAPACITY: usize = 4096;
-
-fn ms_to_ns(ms: f64) -> u64 {
-    (ms.max(0.0) * 1e6).round() as u64
-}
-
-impl<L: Link, C: Clock> Impaired<L, C> {
-    /// Wraps `inner`.
+impl ImpairmentModel {
+    /// A model of `profile`, seeded by its `seed`.
     ///
     /// # Errors
     /// An invalid profile.
-    pub fn new(inner: L, clock: C, profile: ImpairmentProfile) -> Result<Self, ProfileError> {
+    pub fn new(profile: ImpairmentProfile) -> Result<Self, ProfileError> {
         profile.validate()?;
         Ok(Self {
-            inner,
-            clock,
             rng: Pcg64Mcg::seed_from_u64(profile.seed),
             profile,
             start_ns: None,
             bad_state: false,
             trace_index: 0,
-            next_order: 0,
             link_free_ns: 0,
-            samples: BinaryHeap::with_capacity(QUEUE_CAPACITY),
-            control: BinaryHeap::with_capacity(64),
-            last_control_release_ns: 0,
+            last_reliable_ns: 0,
             stats: ImpairmentStats::default(),
         })
     }
@@ -570,21 +557,31 @@ impl<L: Link, C: Clock> Impaired<L, C> {
         &self.profile
     }
 
+    /// Replaces the profile at run time. Its clock (outages, delay variation) starts again at
+    /// the next frame and its random stream from its seed; the counters carry on, and a
+    /// reliable stream never releases out of order across the change.
+    ///
+    /// # Errors
+    /// An invalid profile (the old one stays).
+    pub fn set_profile(&mut self, profile: ImpairmentProfile) -> Result<(), ProfileError> {
+        profile.validate()?;
+        self.rng = Pcg64Mcg::seed_from_u64(profile.seed);
+        self.profile = profile;
+        self.start_ns = None;
+        self.bad_state = false;
+        self.trace_index = 0;
+        Ok(())
+    }
+
     /// What happened so far.
     #[must_use]
     pub fn stats(&self) -> ImpairmentStats {
         self.stats
     }
 
-    /// The wrapped link.
-    pub fn inner_mut(&mut self) -> &mut L {
-        &mut self.inner
-    }
-
-    /// When the next held sample is due, if any.
-    #[must_use]
-    pub fn next_release_ns(&self) -> Option<u64> {
-        self.samples.peek().map(|Reverse(p)| p.release_ns)
+    /// Counts a frame handed over (the model only decides; its user delivers).
+    pub fn count_delivered(&mut self) {
+        self.stats.delivered += 1;
     }
 
     fn uniform(&mut self) -> f64 {
@@ -617,14 +614,15 @@ impl<L: Link, C: Clock> Impaired<L, C> {
         }
     }
 
-    fn in_outage(&self, t_s: f64) -> bool {
-        self.profile.outages.iter().any(|o| {
+    /// The end (s) of the outage `t_s` falls in, if any.
+    fn outage_end_s(&self, t_s: f64) -> Option<f64> {
+        self.profile.outages.iter().find_map(|o| {
             let since = t_s - o.start_s;
             if since < 0.0 {
-                return false;
+                return None;
             }
             let phase = o.period_s.map_or(since, |p| since % p);
-            phase < o.duration_s
+            (phase < o.duration_s).then_some(t_s + (o.duration_s - phase))
         })
     }
 
@@ -676,7 +674,20 @@ impl<L: Link, C: Clock> Impaired<L, C> {
         ms_to_ns(base + jitter)
     }
 
-    fn schedule(&mut self, frame: Frame, arrival_ns: u64, t_s: f64) {
+    /// The link's serialisation queue: when a `len`-byte frame arriving at `arrival_ns` has
+    /// finished crossing a rate-limited link.
+    fn serialised_ns(&mut self, arrival_ns: u64, len: usize) -> u64 {
+        match self.profile.rate_limit_bps {
+            Some(rate) => {
+                let serialisation = ((len * 8) as f64 / rate * 1e9) as u64;
+                self.link_free_ns = self.link_free_ns.max(arrival_ns) + serialisation;
+                self.link_free_ns
+            }
+            None => 0,
+        }
+    }
+
+    fn release_ns(&mut self, arrival_ns: u64, len: usize, t_s: f64) -> u64 {
         let mut release = arrival_ns + self.delay_ns(t_s);
         if self.profile.reorder_probability > 0.0
             && self.uniform() < self.profile.reorder_probability
@@ -684,17 +695,153 @@ impl<L: Link, C: Clock> Impaired<L, C> {
             release += ms_to_ns(self.profile.reorder_extra_ms);
             self.stats.reordered += 1;
         }
-        if let Some(rate) = self.profile.rate_limit_bps {
-            let serialisation = ((frame.len() * 8) as f64 / rate * 1e9) as u64;
-            self.link_free_ns = self.link_free_ns.max(arrival_ns) + serialisation;
-            release = release.max(self.link_free_ns);
+        release.max(self.serialised_ns(arrival_ns, len))
+    }
+
+    /// Seconds since the first frame (the time base of outages and delay variation).
+    fn elapsed_s(&mut self, now_ns: u64) -> f64 {
+        let start = *self.start_ns.get_or_insert(now_ns);
+        now_ns.saturating_sub(start) as f64 * 1e-9
+    }
+
+    /// The fate of a `len`-byte datagram that arrived at `now_ns`.
+    pub fn datagram(&mut self, now_ns: u64, len: usize) -> Fate {
+        let t_s = self.elapsed_s(now_ns);
+        self.stats.arrived += 1;
+        if self.outage_end_s(t_s).is_some() {
+            self.stats.lost_in_outage += 1;
+            return Fate::LostInOutage;
         }
-        self.samples.push(Reverse(Pending {
-            release_ns: release,
-            order: self.next_order,
+        if self.lost() {
+            self.stats.lost += 1;
+            return Fate::Lost;
+        }
+        let release_ns = self.release_ns(now_ns, len, t_s);
+        let copy_release_ns = (self.profile.duplicate_probability > 0.0
+            && self.uniform() < self.profile.duplicate_probability)
+            .then(|| {
+                self.stats.duplicated += 1;
+                self.release_ns(now_ns, len, t_s)
+            });
+        Fate::Deliver {
+            release_ns,
+            copy_release_ns,
+        }
+    }
+
+    /// When `len` bytes of a reliable, ordered stream that arrived at `now_ns` come out: the
+    /// delay (with jitter, but never before what was sent earlier), held to the end of an
+    /// outage, plus one round trip (twice the base delay: the retransmission) when the loss
+    /// model takes the segment.
+    pub fn reliable(&mut self, now_ns: u64, len: usize) -> u64 {
+        let t_s = self.elapsed_s(now_ns);
+        self.stats.arrived += 1;
+        let sent_ns = match self.outage_end_s(t_s) {
+            Some(end_s) => {
+                self.stats.lost_in_outage += 1;
+                now_ns + ms_to_ns((end_s - t_s) * 1e3)
+            }
+            None => now_ns,
+        };
+        let mut release = sent_ns + self.delay_ns(t_s);
+        if self.lost() {
+            self.stats.lost += 1;
+            release += 2 * ms_to_ns(self.base_delay_ms(t_s));
+        }
+        release = release
+            .max(self.serialised_ns(sent_ns, len))
+            .max(self.last_reliable_ns);
+        self.last_reliable_ns = release;
+        release
+    }
+}
+
+/// A frame waiting for its release time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Pending {
+    release_ns: u64,
+    order: u64,
+    frame: Frame,
+}
+
+impl PartialOrd for Pending {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for Pending {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        (self.release_ns, self.order).cmp(&(other.release_ns, other.order))
+    }
+}
+
+/// A link whose received frames are impaired by an [`ImpairmentModel`]: samples as datagrams
+/// (lost, duplicated, reordered), control frames as a reliable stream (delayed, held through
+/// outages, never lost or reordered).
+#[derive(Debug)]
+pub struct Impaired<L, C> {
+    inner: L,
+    clock: C,
+    model: ImpairmentModel,
+    next_order: u64,
+    samples: BinaryHeap<Reverse<Pending>>,
+    control: BinaryHeap<Reverse<Pending>>,
+}
+
+/// Frames the deadline queue holds before it has to grow.
+const QUEUE_CAPACITY: usize = 4096;
+
+fn ms_to_ns(ms: f64) -> u64 {
+    (ms.max(0.0) * 1e6).round() as u64
+}
+
+impl<L: Link, C: Clock> Impaired<L, C> {
+    /// Wraps `inner`.
+    ///
+    /// # Errors
+    /// An invalid profile.
+    pub fn new(inner: L, clock: C, profile: ImpairmentProfile) -> Result<Self, ProfileError> {
+        Ok(Self {
+            inner,
+            clock,
+            model: ImpairmentModel::new(profile)?,
+            next_order: 0,
+            samples: BinaryHeap::with_capacity(QUEUE_CAPACITY),
+            control: BinaryHeap::with_capacity(64),
+        })
+    }
+
+    /// The profile.
+    #[must_use]
+    pub fn profile(&self) -> &ImpairmentProfile {
+        self.model.profile()
+    }
+
+    /// What happened so far.
+    #[must_use]
+    pub fn stats(&self) -> ImpairmentStats {
+        self.model.stats()
+    }
+
+    /// The wrapped link.
+    pub fn inner_mut(&mut self) -> &mut L {
+        &mut self.inner
+    }
+
+    /// When the next held sample is due, if any.
+    #[must_use]
+    pub fn next_release_ns(&self) -> Option<u64> {
+        self.samples.peek().map(|Reverse(p)| p.release_ns)
+    }
+
+    fn hold(queue: &mut BinaryHeap<Reverse<Pending>>, order: &mut u64, frame: Frame, at: u64) {
+        queue.push(Reverse(Pending {
+            release_ns: at,
+            order: *order,
             frame,
         }));
-        self.next_order += 1;
+        *order += 1;
     }
 
     /// Takes what has arrived from the inner link into the deadline queue, deciding each
@@ -706,25 +853,11 @@ impl<L: Link, C: Clock> Impaired<L, C> {
         while let Some(frame) = self.inner.try_recv_sample()? {
             self.accept_sample(frame);
         }
-        let now = self.clock.now_ns();
-        let t_s = self.elapsed_s(now);
         while let Some(frame) = self.inner.try_recv_control()? {
-            let release = (now + self.delay_ns(t_s)).max(self.last_control_release_ns);
-            self.last_control_release_ns = release;
-            self.control.push(Reverse(Pending {
-                release_ns: release,
-                order: self.next_order,
-                frame,
-            }));
-            self.next_order += 1;
+            let release = self.model.reliable(self.clock.now_ns(), frame.len());
+            Self::hold(&mut self.control, &mut self.next_order, frame, release);
         }
         Ok(())
-    }
-
-    /// Seconds since the first arrival (the time base of outages and delay profiles).
-    fn elapsed_s(&mut self, now: u64) -> f64 {
-        let start = *self.start_ns.get_or_insert(now);
-        (now - start) as f64 * 1e-9
     }
 
     /// Decides the fate of a sample frame that arrived *now*: lost, or held until its release
@@ -732,23 +865,15 @@ impl<L: Link, C: Clock> Impaired<L, C> {
     /// [`crate::FrameReceiver::recv_timeout`] until [`Self::next_release_ns`]) instead of
     /// polling: handing the frame over the moment it wakes stamps its arrival precisely.
     pub fn accept_sample(&mut self, frame: Frame) {
-        let now = self.clock.now_ns();
-        let t_s = self.elapsed_s(now);
-        self.stats.arrived += 1;
-        if self.in_outage(t_s) {
-            self.stats.lost_in_outage += 1;
-            return;
-        }
-        if self.lost() {
-            self.stats.lost += 1;
-            return;
-        }
-        self.schedule(frame, now, t_s);
-        if self.profile.duplicate_probability > 0.0
-            && self.uniform() < self.profile.duplicate_probability
+        if let Fate::Deliver {
+            release_ns,
+            copy_release_ns,
+        } = self.model.datagram(self.clock.now_ns(), frame.len())
         {
-            self.stats.duplicated += 1;
-            self.schedule(frame, now, t_s);
+            Self::hold(&mut self.samples, &mut self.next_order, frame, release_ns);
+            if let Some(at) = copy_release_ns {
+                Self::hold(&mut self.samples, &mut self.next_order, frame, at);
+            }
         }
     }
 
@@ -770,7 +895,7 @@ impl<L: Link, C: Clock> Link for Impaired<L, C> {
         self.poll_arrivals()?;
         let frame = Self::pop_due(&mut self.samples, self.clock.now_ns());
         if frame.is_some() {
-            self.stats.delivered += 1;
+            self.model.count_delivered();
         }
         Ok(frame)
     }
@@ -798,6 +923,73 @@ impl<L: Link, C: Clock> Link for Impaired<L, C> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const MS: u64 = 1_000_000;
+
+    #[test]
+    fn a_reliable_stream_keeps_its_order_under_jitter_and_holds_through_outages() {
+        let p: ImpairmentProfile = "delay=20ms,jitter=10ms,outage=1s+500ms,seed=3"
+            .parse()
+            .unwrap();
+        let mut m = ImpairmentModel::new(p).unwrap();
+        let mut last = 0;
+        // One segment per millisecond for 2 s: never released before an earlier one.
+        for i in 0..2000u64 {
+            let at = i * MS;
+            let r = m.reliable(at, 100);
+            assert!(r >= last && r >= at + 10 * MS, "{i}: {r} after {last}");
+            if (1000..1500).contains(&i) {
+                // Sent during the outage: out no earlier than its end (1.5 s) + 10 ms.
+                assert!(r >= 1510 * MS, "{i}: {r}");
+            }
+            last = r;
+        }
+        assert_eq!(m.stats().lost_in_outage, 500);
+        assert_eq!(m.stats().lost, 0);
+    }
+
+    #[test]
+    fn a_lost_segment_of_a_reliable_stream_costs_one_retransmission() {
+        let p: ImpairmentProfile = "delay=10ms,loss=100%".parse().unwrap();
+        let mut m = ImpairmentModel::new(p).unwrap();
+        // Sent, lost, noticed and sent again a round trip later, then delayed once more.
+        assert_eq!(m.reliable(0, 10), 30 * MS);
+        assert_eq!(m.stats().lost, 1);
+        // The datagram model drops the same frame instead.
+        assert_eq!(m.datagram(MS, 10), Fate::Lost);
+    }
+
+    #[test]
+    fn a_new_profile_restarts_the_clock_of_outages_and_steps() {
+        let mut m = ImpairmentModel::new("delay=10ms,step=1s:50ms".parse().unwrap()).unwrap();
+        assert!(
+            matches!(m.datagram(0, 1), Fate::Deliver { release_ns, .. } if release_ns == 10 * MS)
+        );
+        assert!(
+            matches!(m.datagram(2000 * MS, 1), Fate::Deliver { release_ns, .. } if release_ns == 2050 * MS)
+        );
+        m.set_profile("delay=5ms,outage=0s+100ms".parse().unwrap())
+            .unwrap();
+        // Its time base is the first frame after the change.
+        assert_eq!(m.datagram(3000 * MS, 1), Fate::LostInOutage);
+        assert_eq!(m.datagram(3050 * MS, 1), Fate::LostInOutage);
+        assert!(
+            matches!(m.datagram(3100 * MS, 1), Fate::Deliver { release_ns, .. } if release_ns == 3105 * MS)
+        );
+        assert!(
+            m.set_profile(ImpairmentProfile {
+                delay_ms: -1.0,
+                ..Default::default()
+            })
+            .is_err()
+        );
+        assert_eq!(
+            m.profile().delay_ms,
+            5.0,
+            "a refused profile leaves the old one"
+        );
+        assert_eq!(m.stats().arrived, 5);
+    }
 
     #[test]
     fn compact_strings_parse() {

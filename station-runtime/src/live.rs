@@ -84,6 +84,41 @@ pub struct LiveOptions {
     pub compensation: &'static str,
     /// Where to record, if anywhere.
     pub recording: Option<RecordingTarget>,
+    /// Set from outside (a signal handler) to end the run early, cleanly.
+    pub stop: StopRequest,
+}
+
+/// A request to end a live run before its time: the control loop reads it once per period
+/// (one relaxed load) and, when set, stops at the end of that period; the recording is then
+/// finished and the summary written as for a run that ran its course. Stations set it from
+/// SIGINT/SIGTERM ([`crate::station::stop_on_signals`]).
+#[derive(Debug, Clone, Default)]
+pub struct StopRequest(Arc<AtomicBool>);
+
+impl StopRequest {
+    /// The flag, for `signal_hook::flag::register`.
+    #[must_use]
+    pub fn flag(&self) -> Arc<AtomicBool> {
+        self.0.clone()
+    }
+
+    /// Asks the run to stop.
+    pub fn request(&self) {
+        self.0.store(true, Ordering::Relaxed);
+    }
+
+    /// Whether a stop was asked for.
+    #[must_use]
+    pub fn requested(&self) -> bool {
+        self.0.load(Ordering::Relaxed)
+    }
+}
+
+/// Two requests are the same when they share their flag.
+impl PartialEq for StopRequest {
+    fn eq(&self, other: &Self) -> bool {
+        Arc::ptr_eq(&self.0, &other.0)
+    }
 }
 
 /// Lateness and step-time figures (µs) of the control loop.
@@ -167,6 +202,8 @@ pub struct LiveSummary {
     pub periods_recorded: u64,
     /// Periods lost because the recorder's ring was full (0 in a healthy run).
     pub recorder_overflows: u64,
+    /// Whether the run was stopped early (a signal) rather than running its `seconds`.
+    pub interrupted: bool,
 }
 
 /// A live run failed.
@@ -710,12 +747,24 @@ where
         let shared = shared.clone();
         std::thread::Builder::new()
             .name(format!("{}-monitor", role_name(role)))
-            .spawn(move || monitor_loop(monitor, rec_rx, &status_tx, &shared))
+            .spawn(move || {
+                // Below the link thread but above everything ordinary: a starved monitor lets
+                // the record ring (3.3 s at 10 kHz) overflow, and a recording with holes
+                // (a browser starting on the same two cores overflowed 230 000 periods).
+                let monitor_fifo = io_fifo / 2;
+                if monitor_fifo > 0
+                    && let Err(why) = crate::rt::set_current_thread_fifo(monitor_fifo)
+                {
+                    tracing::warn!(station = role_name(role), why = %why, "monitor thread: real-time setting not applied");
+                }
+                monitor_loop(monitor, rec_rx, &status_tx, &shared)
+            })
             .map_err(|e| LiveError::Thread(format!("starting the monitor thread: {e}")))?
     };
 
     let realtime = options.realtime.clone();
     let seconds = options.seconds;
+    let stop_request = options.stop.clone();
     let shared_rt = shared.clone();
     let rt_thread = std::thread::Builder::new()
         .name(format!("{}-control", role_name(role)))
@@ -729,7 +778,7 @@ where
             let mut session = 0;
             let mut last = (SafetyState::Idle, None);
             run_periodic(&realtime, &stop, Some(periods), &mut timing, |c| {
-                if shared.refused.load(Ordering::Acquire) != 0 {
+                if shared.refused.load(Ordering::Acquire) != 0 || stop_request.requested() {
                     stop.store(true, Ordering::Relaxed);
                 }
                 let now_session = shared.session.load(Ordering::Acquire);
@@ -817,6 +866,7 @@ where
         recording,
         periods_recorded,
         recorder_overflows: shared.record_overflows.load(Ordering::Relaxed),
+        interrupted: options.stop.requested(),
     })
 }
 
@@ -885,6 +935,7 @@ mod tests {
                 path,
                 metadata: RecordingMetadata::new(),
             }),
+            stop: StopRequest::default(),
         }
     }
 

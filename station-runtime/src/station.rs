@@ -22,7 +22,9 @@ use serde::Deserialize;
 
 use crate::core::{Compensation, simulated_cores};
 use crate::handshake::params_digest;
-use crate::live::{LiveOptions, LiveSummary, RecordingTarget, role_name, run_live, wire_role};
+use crate::live::{
+    LiveOptions, LiveSummary, RecordingTarget, StopRequest, role_name, run_live, wire_role,
+};
 use crate::rt::RealtimeConfig;
 use crate::scenario::Scenario;
 
@@ -185,6 +187,27 @@ pub fn init_logging(json: bool) {
     } else {
         builder.try_init()
     };
+}
+
+/// SIGINT and SIGTERM end the trial early but cleanly: the control loop stops at the end of
+/// its period, the recording is finished and the summary printed (marked `interrupted`). A
+/// second signal of either kind exits at once with status 130 (the first one having failed to
+/// stop a hung run).
+///
+/// # Errors
+/// The handlers could not be installed.
+pub fn stop_on_signals() -> Result<StopRequest> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let stop = StopRequest::default();
+    for signal in [SIGINT, SIGTERM] {
+        // Order matters: the conditional exit sees the flag the plain handler set the first
+        // time, so only a second signal exits.
+        signal_hook::flag::register_conditional_shutdown(signal, 130, stop.flag())
+            .context("installing the signal handlers")?;
+        signal_hook::flag::register(signal, stop.flag())
+            .context("installing the signal handlers")?;
+    }
+    Ok(stop)
 }
 
 /// The parameter digest both stations compare in the handshake: what they must agree on to
@@ -385,6 +408,7 @@ pub fn run_station(role: Role, args: &StationArgs) -> Result<LiveSummary> {
         trial: args.trial.clone(),
         compensation: scenario.compensation.name(),
         recording,
+        stop: stop_on_signals()?,
     };
     let summary = match role {
         Role::Master => run_live(role, master, open, &options)?,
@@ -400,7 +424,15 @@ pub fn print_summary(summary: &LiveSummary, json: bool) -> Result<()> {
         return Ok(());
     }
     let t = &summary.timing;
-    println!("{} station", summary.role);
+    println!(
+        "{} station{}",
+        summary.role,
+        if summary.interrupted {
+            " (stopped early by a signal)"
+        } else {
+            ""
+        }
+    );
     println!(
         "  final state          {}{}",
         summary.state.as_str(),

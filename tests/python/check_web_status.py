@@ -147,7 +147,8 @@ def main():
     code, _, body = request(base, f"/api/stations/{slave}/acknowledge", token, "POST", b"")
     sent = time.monotonic()
     engaged, status = wait_for(base, slave, lambda s: s.get("state") == "engaged" and not s.get("fault"), 8)
-    out["acknowledge"] = {"code": code, "engaged": engaged, "seconds": time.monotonic() - sent}
+    out["acknowledge"] = {"code": code, "engaged": engaged, "seconds": time.monotonic() - sent,
+                          "state": (status or {}).get("state"), "fault": (status or {}).get("fault")}
     out["seconds_since_ready"] = time.monotonic() - ready_at
     print(json.dumps(out))
 

@@ -8,7 +8,9 @@
 
 use std::process::Command;
 
-use telehaptic_tests::{StationPair, free_port, python_dir, recordings, summary, workspace_binary};
+use telehaptic_tests::{
+    Running, StationPair, free_port, python_dir, recordings, summary, workspace_binary,
+};
 
 /// The bearer token the test's web-status is given through its environment.
 const TOKEN: &str = "web-status-test-token-42";
@@ -61,24 +63,21 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
     // web-status runs elsewhere, with no path to any recordings directory: only Zenoh.
     let web_dir = pair.dir.join("web-status-cwd");
     std::fs::create_dir_all(&web_dir).unwrap();
-    let mut web = Command::new(workspace_binary("web-status", "web-status"))
-        .arg("--config")
-        .arg(&config)
-        .current_dir(&web_dir)
-        .env("TELEHAPTIC_WEB_TOKEN", TOKEN)
-        // To a file: a pipe nobody reads fills up, and then every log line blocks the thread
-        // that writes it (Zenoh's, in web-status) — the stations seemed to vanish.
-        .stderr(std::fs::File::create(pair.dir.join("web-status.log")).unwrap())
-        .spawn()
-        .expect("web-status");
-    let slave = pair
-        .slave(&["--seconds", "46"])
-        .spawn()
-        .expect("slave-station");
-    let master = pair
-        .master(&["--seconds", "45"])
-        .spawn()
-        .expect("master-station");
+    let web = Running::spawn(
+        Command::new(workspace_binary("web-status", "web-status"))
+            .arg("--config")
+            .arg(&config)
+            .current_dir(&web_dir)
+            .env("TELEHAPTIC_WEB_TOKEN", TOKEN)
+            // To a file: a pipe nobody reads fills up, and then every log line blocks the
+            // thread that writes it (Zenoh's, in web-status) — the stations seemed to vanish.
+            .stderr(std::fs::File::create(pair.dir.join("web-status.log")).unwrap()),
+    );
+    // The trial runs until the checks are done and is then stopped with SIGINT (a fixed
+    // length raced the checks on a loaded machine: the master had ended before the slave's
+    // e-stop was acknowledged). The limit only bounds a run the test forgot.
+    let slave = Running::spawn(&mut pair.slave(&["--seconds", "600"]));
+    let master = Running::spawn(&mut pair.master(&["--seconds", "600"]));
     let trial_start = std::time::Instant::now();
     // The live page in a real browser, first, while the trial runs (Chromium waits for the
     // slave to engage itself).
@@ -114,26 +113,22 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
         "checks done at {:.1} s",
         trial_start.elapsed().as_secs_f64()
     );
-    eprintln!(
-        "browser done at {:.1} s",
-        trial_start.elapsed().as_secs_f64()
-    );
     // The API against its own OpenAPI document, with the trial running.
     let schemathesis = Command::new(python_script("schemathesis"))
         .args(["run", "--max-examples", "30", "--seed", "1"])
         .arg(format!("http://127.0.0.1:{http_port}/api/openapi.json"))
         .output()
         .expect("schemathesis (pip install schemathesis; .ci/run installs it)");
-    let (m, s) = (
-        summary("master", &master.wait_with_output().unwrap()),
-        summary("slave", &slave.wait_with_output().unwrap()),
+    eprintln!(
+        "schemathesis done at {:.1} s",
+        trial_start.elapsed().as_secs_f64()
     );
-    nix::sys::signal::kill(
-        nix::unistd::Pid::from_raw(i32::try_from(web.id()).unwrap()),
-        nix::sys::signal::Signal::SIGTERM,
-    )
-    .unwrap();
-    let web_exit = web.wait().unwrap();
+    // The master first: a slave stopped first would see its peer vanish and hold.
+    let m_out = master.interrupt_and_wait();
+    let s_out = slave.interrupt_and_wait();
+    let (m, s) = (summary("master", &m_out), summary("slave", &s_out));
+    web.signal(nix::sys::signal::Signal::SIGTERM);
+    let web_exit = web.wait().status;
     let report = String::from_utf8_lossy(&check.stdout);
     assert!(
         check.status.success(),
@@ -303,6 +298,12 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
     for (name, v) in [("master", &m), ("slave", &s)] {
         assert_eq!(v["sessions"].as_u64(), Some(1), "{name}: {v}");
         assert_ne!(v["state"].as_str(), Some("faulted"), "{name}: {v}");
+        assert_eq!(v["interrupted"], true, "{name} ended by SIGINT: {v}");
+        assert_eq!(
+            v["recorder_overflows"].as_u64(),
+            Some(0),
+            "{name} recorded every period: {v}"
+        );
     }
     assert!(s["transitions"].as_u64().unwrap() >= 5, "{s}");
     assert!(web_exit.success(), "web-status exit {web_exit:?}");

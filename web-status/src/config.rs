@@ -113,7 +113,7 @@ fn default_query_timeout_s() -> f64 {
     2.0
 }
 fn default_export_bytes() -> u64 {
-    256 << 20
+    64 << 20
 }
 
 impl Default for LimitsConfig {

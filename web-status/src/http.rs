@@ -143,12 +143,16 @@ pub struct AppState {
     pub query_timeout: Duration,
     /// Largest recording read whole (CSV, summary; bytes).
     pub export_bytes: u64,
+    /// One export (CSV, summary, plot) at a time: each decodes a whole recording in memory,
+    /// and a client following every listed recording's links (schemathesis did) otherwise
+    /// grew the service to 10 GB.
+    exports: Arc<tokio::sync::Semaphore>,
     command_seq: Arc<AtomicU32>,
 }
 
 impl AppState {
     /// Fresh state around `registry` with `security`; queries wait 2 s, exports read up to
-    /// 256 MiB (see [`with_limits`](Self::with_limits)).
+    /// 64 MiB (see [`with_limits`](Self::with_limits)).
     #[must_use]
     pub fn new(registry: Registry, security: Security) -> Self {
         Self {
@@ -158,7 +162,8 @@ impl AppState {
             security: Arc::new(security),
             zenoh: Arc::new(OnceLock::new()),
             query_timeout: Duration::from_secs(2),
-            export_bytes: 256 << 20,
+            export_bytes: 64 << 20,
+            exports: Arc::new(tokio::sync::Semaphore::new(1)),
             command_seq: Arc::new(AtomicU32::new(0)),
         }
     }
@@ -213,6 +218,9 @@ pub enum ApiError {
     /// Not ready yet.
     #[error("{0}")]
     Unavailable(String),
+    /// Another export is running; try again shortly (503 with `Retry-After`).
+    #[error("{0}")]
+    Busy(String),
 }
 
 impl From<FetchError> for ApiError {
@@ -244,15 +252,22 @@ impl IntoResponse for ApiError {
             ApiError::NotFound(_) => StatusCode::NOT_FOUND,
             ApiError::TooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
             ApiError::BadGateway(_) => StatusCode::BAD_GATEWAY,
-            ApiError::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
+            ApiError::Unavailable(_) | ApiError::Busy(_) => StatusCode::SERVICE_UNAVAILABLE,
         };
-        (
+        let retry = matches!(self, ApiError::Busy(_));
+        let mut response = (
             code,
             Json(ErrorBody {
                 error: self.to_string(),
             }),
         )
-            .into_response()
+            .into_response();
+        if retry {
+            response
+                .headers_mut()
+                .insert(header::RETRY_AFTER, header::HeaderValue::from_static("1"));
+        }
+        response
     }
 }
 
@@ -455,7 +470,16 @@ async fn download(
 async fn fetch_recording(
     s: &AppState,
     id: &RecordingId,
-) -> Result<recording::read::Recording, ApiError> {
+) -> Result<
+    (
+        recording::read::Recording,
+        tokio::sync::OwnedSemaphorePermit,
+    ),
+    ApiError,
+> {
+    let permit = s.exports.clone().try_acquire_owned().map_err(|_| {
+        ApiError::Busy("another export is running (one at a time); retry shortly".into())
+    })?;
     let client = s.recordings()?;
     let info = client.info(id).await?;
     if info.entry.bytes > s.export_bytes {
@@ -465,10 +489,12 @@ async fn fetch_recording(
         )));
     }
     let bytes = client.fetch(id, &info).await?;
-    tokio::task::spawn_blocking(move || recording::read::read_recording_bytes(&bytes))
-        .await
-        .map_err(|e| ApiError::BadGateway(e.to_string()))?
-        .map_err(|e| ApiError::BadGateway(format!("{id} is not a readable recording: {e}")))
+    let recording =
+        tokio::task::spawn_blocking(move || recording::read::read_recording_bytes(&bytes))
+            .await
+            .map_err(|e| ApiError::BadGateway(e.to_string()))?
+            .map_err(|e| ApiError::BadGateway(format!("{id} is not a readable recording: {e}")))?;
+    Ok((recording, permit))
 }
 
 /// The state channel as CSV, one row per period (the columns of the recording schema).
@@ -480,6 +506,7 @@ async fn fetch_recording(
         (status = 401, body = ErrorBody, description = "no or wrong bearer token"),
         (status = 404, body = ErrorBody, description = "no such recording"),
         (status = 413, body = ErrorBody, description = "larger than limits.export_bytes"),
+        (status = 503, body = ErrorBody, description = "another export is running (Retry-After)"),
         (status = 429, body = ErrorBody, description = "rate limited"),
     ))]
 async fn csv(
@@ -487,7 +514,7 @@ async fn csv(
     Path(RecordingPath { id }): Path<RecordingPath>,
 ) -> Result<Response, ApiError> {
     let id = recording_id(&id)?;
-    let recording = fetch_recording(&s, &id).await?;
+    let (recording, _permit) = fetch_recording(&s, &id).await?;
     let text = tokio::task::spawn_blocking(move || {
         let mut out = Vec::new();
         recording::read::write_periods_csv(&recording, &mut out).map(|()| out)
@@ -515,6 +542,7 @@ pub struct SummaryBody {
     (status = 400, body = ErrorBody, description = "malformed id"),
     (status = 404, body = ErrorBody, description = "no such recording"),
     (status = 413, body = ErrorBody, description = "larger than limits.export_bytes"),
+        (status = 503, body = ErrorBody, description = "another export is running (Retry-After)"),
     (status = 429, body = ErrorBody, description = "rate limited"),
 ))]
 async fn summary(
@@ -522,11 +550,14 @@ async fn summary(
     Path(RecordingPath { id }): Path<RecordingPath>,
 ) -> Result<Json<SummaryBody>, ApiError> {
     let id = recording_id(&id)?;
-    let recording = fetch_recording(&s, &id).await?;
+    let (recording, _permit) = fetch_recording(&s, &id).await?;
+    let summary = tokio::task::spawn_blocking(move || crate::summary::summarise(&recording))
+        .await
+        .map_err(|e| ApiError::BadGateway(e.to_string()))?;
     Ok(Json(SummaryBody {
         plot: format!("/api/recordings/{id}/summary.svg"),
         id: id.to_string(),
-        summary: crate::summary::summarise(&recording),
+        summary,
     }))
 }
 
@@ -536,6 +567,7 @@ async fn summary(
     (status = 400, body = ErrorBody, description = "malformed id"),
     (status = 404, body = ErrorBody, description = "no such recording"),
     (status = 413, body = ErrorBody, description = "larger than limits.export_bytes"),
+        (status = 503, body = ErrorBody, description = "another export is running (Retry-After)"),
     (status = 429, body = ErrorBody, description = "rate limited"),
 ))]
 async fn summary_svg(
@@ -543,7 +575,7 @@ async fn summary_svg(
     Path(RecordingPath { id }): Path<RecordingPath>,
 ) -> Result<Response, ApiError> {
     let id = recording_id(&id)?;
-    let recording = fetch_recording(&s, &id).await?;
+    let (recording, _permit) = fetch_recording(&s, &id).await?;
     let title = id.to_string();
     let svg = tokio::task::spawn_blocking(move || crate::summary::plot_svg(&recording, &title))
         .await
@@ -1030,6 +1062,30 @@ mod tests {
             .await;
             assert_eq!(r.status(), StatusCode::PAYLOAD_TOO_LARGE, "{token:?}");
         }
+    }
+
+    #[tokio::test]
+    async fn exports_run_one_at_a_time() {
+        let state = state_with_one_station();
+        let app = app(state.clone());
+        // An export in progress holds the one slot: a second is told to come back.
+        let running = state.exports.clone().try_acquire_owned().unwrap();
+        for route in ["summary", "summary.svg"] {
+            let r = send(
+                &app,
+                Request::get(format!("/api/recordings/t1.slave.r1/{route}"))
+                    .body(Body::empty())
+                    .unwrap(),
+            )
+            .await;
+            assert_eq!(r.status(), StatusCode::SERVICE_UNAVAILABLE, "{route}");
+            assert_eq!(r.headers()[header::RETRY_AFTER], "1");
+        }
+        drop(running);
+        // Free again: it gets as far as the missing Zenoh session.
+        let (code, body) = get_json(&app, "/api/recordings/t1.slave.r1/summary").await;
+        assert_eq!(code, StatusCode::SERVICE_UNAVAILABLE);
+        assert!(body["error"].as_str().unwrap().contains("Zenoh"), "{body}");
     }
 
     #[tokio::test]

@@ -1,0 +1,198 @@
+//! `telehaptic-relay`: impairs UDP and TCP between real processes (`--help` for the options).
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use telehaptic_relay::{Relay, SharedProfile, control, netem, release, tcp, udp};
+
+#[derive(Debug, Parser)]
+#[command(
+    version,
+    about = "A network-impairment relay for Telehaptic trials (UDP and TCP)."
+)]
+struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Relay and impair until SIGINT/SIGTERM; print every direction's figures as JSON at the end.
+    Run(RunArgs),
+    /// Send one command to a running relay's control socket (`set <profile>`, `load <file>`,
+    /// `profile`, `stats`) and print its answer.
+    Ctl {
+        /// The relay's control socket.
+        #[arg(long)]
+        socket: PathBuf,
+        /// The command and its argument.
+        #[arg(required = true, num_args = 1..)]
+        command: Vec<String>,
+    },
+    /// Print the `tc netem` arguments of a profile (for kernels that have netem).
+    NetemArgs {
+        /// A compact profile (`delay=50ms,loss=1%`) or a TOML profile file.
+        profile: String,
+    },
+}
+
+#[derive(Debug, clap::Args)]
+struct RunArgs {
+    /// UDP route `LISTEN=UPSTREAM`, e.g. `10.77.1.1:7447=10.77.2.2:7447` (repeatable).
+    #[arg(long, value_parser = parse_route)]
+    udp: Vec<(SocketAddr, SocketAddr)>,
+    /// TCP route `LISTEN=UPSTREAM` (repeatable).
+    #[arg(long, value_parser = parse_route)]
+    tcp: Vec<(SocketAddr, SocketAddr)>,
+    /// The impairment, both directions: a compact profile (`delay=50ms,jitter=10ms,loss=1%`)
+    /// or a TOML profile file (re-read on SIGHUP). None: forward unimpaired.
+    #[arg(long)]
+    profile: Option<String>,
+    /// A Unix socket taking run-time commands (`telehaptic-relay ctl`).
+    #[arg(long)]
+    control: Option<PathBuf>,
+    /// How long before a release the timer stops sleeping and spins (µs).
+    #[arg(long, default_value_t = 50)]
+    spin_us: u64,
+    /// `SCHED_FIFO` priority of the release threads (0: ordinary scheduling); applied when
+    /// permitted, with a warning when not.
+    #[arg(long, default_value_t = 60)]
+    fifo: u8,
+    /// Print every direction's figures to stderr this often (s; 0: never).
+    #[arg(long, default_value_t = 0.0)]
+    report_every: f64,
+}
+
+fn parse_route(s: &str) -> Result<(SocketAddr, SocketAddr), String> {
+    let (listen, upstream) = s
+        .split_once('=')
+        .ok_or_else(|| format!("`{s}`: expected LISTEN=UPSTREAM"))?;
+    let addr = |a: &str| {
+        a.parse::<SocketAddr>()
+            .map_err(|e| format!("`{a}`: {e} (expected IP:PORT)"))
+    };
+    Ok((addr(listen)?, addr(upstream)?))
+}
+
+fn main() -> Result<()> {
+    match Args::parse().command {
+        Command::Run(args) => run(&args),
+        Command::Ctl { socket, command } => {
+            let answer = control::send(&socket, &command.join(" "))
+                .with_context(|| format!("reaching the relay at {}", socket.display()))?;
+            println!("{answer}");
+            if answer.starts_with("error") {
+                std::process::exit(1);
+            }
+            Ok(())
+        }
+        Command::NetemArgs { profile } => {
+            let p = control::parse_profile(&profile)?;
+            println!("{}", netem::netem_args(&p)?.join(" "));
+            Ok(())
+        }
+    }
+}
+
+fn run(args: &RunArgs) -> Result<()> {
+    if args.udp.is_empty() && args.tcp.is_empty() {
+        bail!("nothing to relay: give at least one --udp or --tcp LISTEN=UPSTREAM");
+    }
+    if !(args.report_every.is_finite() && args.report_every >= 0.0) {
+        bail!("--report-every must be a non-negative number of seconds");
+    }
+    let profile = match &args.profile {
+        Some(spec) => control::parse_profile(spec)?,
+        None => protocol::impair::ImpairmentProfile::default(),
+    };
+    let shared = SharedProfile::new(profile).context("the profile")?;
+    let timer = release::PreciseTimer {
+        spin_ns: args.spin_us * 1_000,
+    };
+    let relay = Relay::new(shared, timer, args.fifo);
+    for &(listen, upstream) in &args.udp {
+        let bound = udp::start(&relay, listen, upstream)
+            .with_context(|| format!("UDP route {listen}={upstream}"))?;
+        eprintln!("telehaptic-relay: udp {bound} -> {upstream}");
+    }
+    for &(listen, upstream) in &args.tcp {
+        let bound = tcp::start(&relay, listen, upstream)
+            .with_context(|| format!("TCP route {listen}={upstream}"))?;
+        eprintln!("telehaptic-relay: tcp {bound} -> {upstream}");
+    }
+    if let Some(path) = &args.control {
+        control::serve(&relay, path)
+            .with_context(|| format!("control socket {}", path.display()))?;
+        eprintln!("telehaptic-relay: control socket {}", path.display());
+    }
+    let (stop, hangup) = (
+        Arc::new(AtomicBool::new(false)),
+        Arc::new(AtomicBool::new(false)),
+    );
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, stop.clone()).context("signal handlers")?;
+    }
+    signal_hook::flag::register(signal_hook::consts::SIGHUP, hangup.clone())
+        .context("signal handlers")?;
+    eprintln!(
+        "telehaptic-relay: profile {}",
+        one_line(&relay.profile.get())
+    );
+    let mut last_report = Instant::now();
+    while !stop.load(Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(50));
+        if hangup.swap(false, Ordering::Relaxed) {
+            reload(&relay, args.profile.as_deref());
+        }
+        if args.report_every > 0.0 && last_report.elapsed().as_secs_f64() >= args.report_every {
+            last_report = Instant::now();
+            for r in relay.registry.reports() {
+                eprintln!(
+                    "telehaptic-relay: {}: {} in, {} out, {} lost, {} in outage, release error p50 {:.1} / p99 {:.1} µs",
+                    r.direction,
+                    r.arrived,
+                    r.delivered,
+                    r.lost,
+                    r.in_outage,
+                    r.release_error_p50_us,
+                    r.release_error_p99_us
+                );
+            }
+        }
+    }
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&relay.registry.reports())?
+    );
+    if let Some(path) = &args.control {
+        let _ = std::fs::remove_file(path);
+    }
+    Ok(())
+}
+
+/// SIGHUP: re-read the profile file (a compact profile has nothing to re-read).
+fn reload(relay: &Relay, spec: Option<&str>) {
+    match spec {
+        Some(path) if !path.contains('=') => {
+            match control::load_profile(std::path::Path::new(path))
+                .and_then(|p| relay.profile.set(p).map_err(anyhow::Error::from))
+            {
+                Ok(generation) => eprintln!(
+                    "telehaptic-relay: SIGHUP: profile {path} reloaded (generation {generation}): {}",
+                    one_line(&relay.profile.get())
+                ),
+                Err(e) => eprintln!("telehaptic-relay: SIGHUP: kept the old profile: {e:#}"),
+            }
+        }
+        _ => eprintln!("telehaptic-relay: SIGHUP ignored: the profile is not a file"),
+    }
+}
+
+fn one_line(p: &protocol::impair::ImpairmentProfile) -> String {
+    serde_json::to_string(p).unwrap_or_default()
+}

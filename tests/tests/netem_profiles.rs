@@ -1,0 +1,172 @@
+//! Stations in network namespaces with `telehaptic-relay` between them (issue 7, DESIGN §7):
+//! the round trip the stations measure through each network profile of
+//! `deploy/netem/profiles/` against what that profile predicts for their path (Zenoh over TCP,
+//! a reliable stream), and the relay's own release error. Needs root; skipped elsewhere.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use protocol::impair::ImpairmentProfile;
+use telehaptic_tests::{Running, StationPair, netns_unavailable, summary, workspace_binary};
+
+/// The profiles run, by file name; N0 (no impairment) first, as the path's own round trip.
+const PROFILES: &[&str] = &[
+    "N0", "C10", "C25", "C50", "C100", "C200", "J20", "L1", "L5", "B-GE", "5G-Z",
+];
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_owned()
+}
+
+/// `deploy/netem/up.sh` on creation, `down.sh` when dropped (also after a panic).
+struct Netem {
+    prefix: String,
+    state: PathBuf,
+}
+
+impl Netem {
+    fn up(prefix: &str, relay: &Path, profile: &Path, ports: &str, relay_opts: &[&str]) -> Self {
+        let state = PathBuf::from(format!("/run/telehaptic-netem-{prefix}"));
+        let net = Self {
+            prefix: prefix.to_owned(),
+            state,
+        };
+        let out = Command::new("bash")
+            .arg(repo().join("deploy/netem/up.sh"))
+            .arg("--profile")
+            .arg(profile)
+            .args(["--ports", ports, "--mode", "relay", "--relay"])
+            .arg(relay)
+            .args(relay_opts)
+            .env("TH_PREFIX", prefix)
+            .output()
+            .expect("bash");
+        assert!(
+            out.status.success(),
+            "up.sh failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        net
+    }
+
+    fn ns(&self, which: &str) -> String {
+        format!("{}-{which}", self.prefix)
+    }
+
+    fn ctl(&self, relay: &Path, args: &[&str]) -> String {
+        let out = Command::new(relay)
+            .arg("ctl")
+            .arg("--socket")
+            .arg(self.state.join("relay.sock"))
+            .args(args)
+            .output()
+            .expect("telehaptic-relay ctl");
+        assert!(
+            out.status.success(),
+            "ctl {args:?}: {}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).trim().to_owned()
+    }
+}
+
+impl Drop for Netem {
+    fn drop(&mut self) {
+        let _ = Command::new("bash")
+            .arg(repo().join("deploy/netem/down.sh"))
+            .env("TH_PREFIX", &self.prefix)
+            .status();
+    }
+}
+
+#[test]
+fn station_round_trips_through_the_relay_match_each_profile() {
+    if let Some(why) = netns_unavailable() {
+        eprintln!("SKIPPED: {why}");
+        return;
+    }
+    let relay = workspace_binary("telehaptic-relay", "telehaptic-relay");
+    let profiles = repo().join("deploy/netem/profiles");
+    let opts: Vec<String> = std::env::var("TELEHAPTIC_RELAY_OPTS")
+        .unwrap_or_default()
+        .split_whitespace()
+        .map(str::to_owned)
+        .collect();
+    let opts: Vec<&str> = opts.iter().map(String::as_str).collect();
+    let net = Netem::up("thp", &relay, &profiles.join("C10.toml"), "7447", &opts);
+    let mut rows = Vec::new();
+    for name in PROFILES {
+        let file = profiles.join(format!("{name}.toml"));
+        assert!(
+            net.ctl(&relay, &["load", file.to_str().unwrap()])
+                .starts_with("ok"),
+            "{name}"
+        );
+        let pair = StationPair::in_namespaces(
+            &format!("netem-{}", name.to_lowercase()),
+            (&net.ns("master"), &net.ns("slave")),
+            "tcp/10.77.2.2:7447",
+            "tcp/10.77.1.2:7448",
+            "tcp/10.77.1.1:7447",
+        );
+        let slave = Running::spawn(&mut pair.slave(&["--seconds", "6"]));
+        let master = Running::spawn(&mut pair.master(&["--seconds", "5"]));
+        let (m, s) = (
+            summary(&format!("{name} master"), &master.wait()),
+            summary(&format!("{name} slave"), &slave.wait()),
+        );
+        let profile =
+            ImpairmentProfile::from_toml(&std::fs::read_to_string(&file).unwrap()).unwrap();
+        let expected_ms =
+            2.0 * telehaptic_relay::expected_one_way_ms(&profile, 10_000.0, 5.0, true).unwrap();
+        let rtt = |v: &serde_json::Value| v["rtt_p50_us"].as_f64().map(|us| us / 1e3);
+        rows.push((name, expected_ms, rtt(&m), rtt(&s)));
+    }
+    let stats: serde_json::Value = serde_json::from_str(&net.ctl(&relay, &["stats"])).unwrap();
+    eprintln!("| profile | expected RTT (ms) | master RTT p50 (ms) | slave RTT p50 (ms) |");
+    eprintln!("|---|---|---|---|");
+    for (name, expected, m, s) in &rows {
+        eprintln!(
+            "| {name} | {expected:.1} | {} | {} |",
+            m.map_or("–".into(), |v| format!("{v:.1}")),
+            s.map_or("–".into(), |v| format!("{v:.1}"))
+        );
+    }
+    // What the path itself costs (N0), added to what each profile predicts for a stream.
+    let baseline_ms = rows[0].2.expect("a round trip without impairment");
+    for (name, expected, m, s) in &rows[1..] {
+        let expected = expected + baseline_ms;
+        for (who, got) in [("master", m), ("slave", s)] {
+            let got = got.unwrap_or_else(|| panic!("{name}: the {who} measured no round trip"));
+            assert!(
+                (got - expected).abs() <= 0.10 * expected,
+                "{name}: the {who} measured {got:.1} ms; the profile predicts {expected:.1} ms"
+            );
+        }
+    }
+    // The relay's own error, how late its timer released frames, is reported for every
+    // direction. Sharing two cores with both stations' real-time threads it is not the
+    // bench's (`cargo bench -p telehaptic-relay`, an idle machine): the README has both.
+    let directions = stats.as_array().unwrap();
+    assert_eq!(
+        directions.len(),
+        2 * PROFILES.len(),
+        "two directions per trial"
+    );
+    for d in directions {
+        assert!(d["delivered"].as_u64().unwrap() > 10_000, "{d}");
+        let (p50, p99) = (
+            d["release_error_p50_us"].as_f64().unwrap(),
+            d["release_error_p99_us"].as_f64().unwrap(),
+        );
+        eprintln!(
+            "{}: release error p50 {p50:.1} µs, p99 {p99:.1} µs",
+            d["direction"]
+        );
+        assert!(p50 > 0.0 && p50 <= p99, "{d}");
+    }
+}
