@@ -64,6 +64,13 @@ pub trait Sink: Send {
 
     /// The sending side will send nothing more (a stream's half-close).
     fn finish(&mut self) {}
+
+    /// Whether frames due together may go out as one write (a stream: yes; datagrams keep
+    /// their boundaries). After a stall a stream releases thousands of pieces at once, and one
+    /// system call per piece made the last of them milliseconds late.
+    fn coalesces(&self) -> bool {
+        false
+    }
 }
 
 /// Prepares the calling thread for precise waits: timer slack 1 ns and, if asked,
@@ -79,19 +86,19 @@ pub fn prepare_thread(fifo_priority: u8) -> Vec<String> {
             RealtimeThreadSchedulePolicy, ThreadPriority, ThreadSchedulePolicy,
             set_thread_priority_and_policy, thread_native_id,
         };
-        let result = ThreadPriority::Crossplatform(
-            fifo_priority
-                .try_into()
-                .unwrap_or_else(|_| 1u8.try_into().expect("1 is a valid priority")),
-        );
-        if let Err(e) = set_thread_priority_and_policy(
-            thread_native_id(),
-            result,
-            ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
-        ) {
-            refused.push(format!(
-                "SCHED_FIFO {fifo_priority}: {e:?} (needs root, CAP_SYS_NICE or an rtprio limit)"
-            ));
+        match fifo_priority.try_into() {
+            Ok(value) => {
+                if let Err(e) = set_thread_priority_and_policy(
+                    thread_native_id(),
+                    ThreadPriority::Crossplatform(value),
+                    ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+                ) {
+                    refused.push(format!(
+                        "SCHED_FIFO {fifo_priority}: {e:?} (needs root, CAP_SYS_NICE or an rtprio limit)"
+                    ));
+                }
+            }
+            Err(e) => refused.push(format!("SCHED_FIFO {fifo_priority}: {e:?}")),
         }
     }
     refused
@@ -121,7 +128,28 @@ pub fn release_loop(
         };
         let now = clock.now_ns();
         if next <= now {
+            // Whatever has arrived meanwhile may be due too (and go out with it).
+            while let Ok(h) = frames.try_recv() {
+                heap.push(Reverse(h));
+            }
             let Reverse(h) = heap.pop().expect("peeked");
+            if sink.coalesces() && heap.peek().is_some_and(|Reverse(n)| n.release_ns <= now) {
+                let mut due = vec![h.release_ns];
+                let mut batch = h.data;
+                while heap.peek().is_some_and(|Reverse(n)| n.release_ns <= now) {
+                    let Reverse(n) = heap.pop().expect("peeked");
+                    due.push(n.release_ns);
+                    batch.extend_from_slice(&n.data);
+                }
+                if sink.deliver(&batch).is_err() {
+                    return;
+                }
+                let sent = clock.now_ns();
+                for d in due {
+                    stats.released(sent.saturating_sub(d));
+                }
+                continue;
+            }
             if sink.deliver(&h.data).is_err() {
                 return;
             }
@@ -165,6 +193,39 @@ mod tests {
                 .push((self.0.now_ns(), data.to_vec()));
             Ok(())
         }
+    }
+
+    struct Stream(Vec<Vec<u8>>);
+
+    impl Sink for Stream {
+        fn deliver(&mut self, data: &[u8]) -> std::io::Result<()> {
+            self.0.push(data.to_vec());
+            Ok(())
+        }
+
+        fn coalesces(&self) -> bool {
+            true
+        }
+    }
+
+    #[test]
+    fn a_stream_sends_what_is_due_together_in_one_write_in_order() {
+        let (tx, rx) = mpsc::channel();
+        let clock = MonotonicClock::new();
+        let stats = DirectionStats::new("stream".into());
+        for order in 0..3u8 {
+            tx.send(Held {
+                release_ns: 0,
+                order: u64::from(order),
+                data: vec![order; 2],
+            })
+            .unwrap();
+        }
+        drop(tx);
+        let mut sink = Stream(Vec::new());
+        release_loop(&rx, &mut sink, clock, PreciseTimer::default(), &stats);
+        assert_eq!(sink.0, [vec![0, 0, 1, 1, 2, 2]], "one write, in order");
+        assert_eq!(stats.report().delivered, 3);
     }
 
     #[test]

@@ -26,6 +26,10 @@ impl Sink for StreamSink {
     fn finish(&mut self) {
         let _ = self.0.shutdown(Shutdown::Write);
     }
+
+    fn coalesces(&self) -> bool {
+        true
+    }
 }
 
 /// Listens on `listen` and relays every connection to `upstream` on threads of their own;

@@ -36,8 +36,10 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
         &config,
         format!(
             // Connected to both stations, as the default configuration is: a master found only
-            // through the slave's gossip came and went under load in debug builds.
-            "listen = \"127.0.0.1:{http_port}\"\n[zenoh]\nconnect = [{:?}, {:?}]\n",
+            // through the slave's gossip came and went under load in debug builds. Exports stop
+            // at 16 MiB (the pre-trial's recording is 4 MB): a debug build summarising a running
+            // trial's 64 MiB took longer than schemathesis's 10 s timeout.
+            "listen = \"127.0.0.1:{http_port}\"\n[zenoh]\nconnect = [{:?}, {:?}]\n[limits]\nexport_bytes = 16777216\n",
             pair.slave_endpoint, pair.master_endpoint
         ),
     )
@@ -113,9 +115,14 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
         "checks done at {:.1} s",
         trial_start.elapsed().as_secs_f64()
     );
-    // The API against its own OpenAPI document, with the trial running.
+    // The API against its own OpenAPI document, with the trial running. Every answer must be
+    // documented (status code, content type, schema), but a schema-valid request may be
+    // refused: the running trial's recordings outgrow `limits.export_bytes` within a minute
+    // (413), and the rate limits and the one-export-at-a-time rule answer 429 and 503.
     let schemathesis = Command::new(python_script("schemathesis"))
         .args(["run", "--max-examples", "30", "--seed", "1"])
+        .args(["--exclude-checks", "positive_data_acceptance"])
+        .args(["--request-timeout", "30"])
         .arg(format!("http://127.0.0.1:{http_port}/api/openapi.json"))
         .output()
         .expect("schemathesis (pip install schemathesis; .ci/run installs it)");
