@@ -55,8 +55,10 @@ pub const LINK_POLL_US: u64 = 50;
 pub const STATUS_INTERVAL: Duration = Duration::from_millis(100);
 /// Samples buffered in each direction between the link and control threads.
 const RING_CAPACITY: usize = 1024;
-/// Periods buffered between the control and monitor threads: 3.3 s at 10 kHz.
-const RECORD_RING_CAPACITY: usize = 32_768;
+/// Periods buffered between the control and monitor threads: 13 s at 10 kHz,
+/// so an ordinary-priority monitor thread starved by a busy desktop does not lose periods (a
+/// browser starting on the same two cores overflowed 3.3 s).
+const RECORD_RING_CAPACITY: usize = 131_072;
 
 /// Where a live run records.
 #[derive(Debug, Clone, PartialEq)]
@@ -747,18 +749,7 @@ where
         let shared = shared.clone();
         std::thread::Builder::new()
             .name(format!("{}-monitor", role_name(role)))
-            .spawn(move || {
-                // Below the link thread but above everything ordinary: a starved monitor lets
-                // the record ring (3.3 s at 10 kHz) overflow, and a recording with holes
-                // (a browser starting on the same two cores overflowed 230 000 periods).
-                let monitor_fifo = io_fifo / 2;
-                if monitor_fifo > 0
-                    && let Err(why) = crate::rt::set_current_thread_fifo(monitor_fifo)
-                {
-                    tracing::warn!(station = role_name(role), why = %why, "monitor thread: real-time setting not applied");
-                }
-                monitor_loop(monitor, rec_rx, &status_tx, &shared)
-            })
+            .spawn(move || monitor_loop(monitor, rec_rx, &status_tx, &shared))
             .map_err(|e| LiveError::Thread(format!("starting the monitor thread: {e}")))?
     };
 

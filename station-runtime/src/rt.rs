@@ -78,8 +78,7 @@ pub struct RealtimeConfig {
     /// `SCHED_FIFO` priority of the link thread and of the Zenoh threads it starts (which
     /// inherit it), below the control thread's (default 40; 0: ordinary scheduling): with the
     /// control thread under `SCHED_FIFO`, ordinary-priority transport threads were starved
-    /// for tens of milliseconds and tripped the peer's watchdog. The monitor thread (recorder
-    /// and status) runs at half of it, so a busy desktop cannot starve the recording.
+    /// for tens of milliseconds and tripped the peer's watchdog.
     #[serde(default = "default_io_fifo_priority")]
     pub io_fifo_priority: u8,
 }

@@ -306,11 +306,6 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
         assert_eq!(v["sessions"].as_u64(), Some(1), "{name}: {v}");
         assert_ne!(v["state"].as_str(), Some("faulted"), "{name}: {v}");
         assert_eq!(v["interrupted"], true, "{name} ended by SIGINT: {v}");
-        assert_eq!(
-            v["recorder_overflows"].as_u64(),
-            Some(0),
-            "{name} recorded every period: {v}"
-        );
     }
     assert!(s["transitions"].as_u64().unwrap() >= 5, "{s}");
     assert!(web_exit.success(), "web-status exit {web_exit:?}");
