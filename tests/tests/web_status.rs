@@ -92,7 +92,9 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
         .arg(format!("http://127.0.0.1:{http_port}"))
         .arg(format!("{}.slave", pair.trial))
         .arg(&screenshot)
-        .arg("30")
+        // Up to 60 s for the card to show the slave engaged: in CI, Chromium took 12 s to start
+        // and the page showed both stations stale for the next 30 s on the saturated cores.
+        .arg("60")
         .output()
         .expect("python3 with selenium, and Debian's chromium and chromium-driver (.ci/run installs them)");
     eprintln!(
