@@ -21,35 +21,48 @@ pub fn python_dir() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("python")
 }
 
-/// The path of a workspace binary, built first (once per test process) with the profile the
-/// tests run under, so a cross-process test never runs a stale binary.
+/// The path of a workspace binary, built first with the profile the tests run under, so a
+/// cross-process test never runs a stale binary. Every binary of the workspace is built at
+/// once (once per test process): one feature resolution for all of them, where a build per
+/// package rebuilt Zenoh for each package's own feature set (85 s for the router alone).
 ///
 /// # Panics
-/// If cargo cannot build it.
+/// If cargo cannot build them.
 #[must_use]
 pub fn workspace_binary(package: &str, bin: &str) -> std::path::PathBuf {
-    use std::sync::Mutex;
-    static BUILD: Mutex<()> = Mutex::new(());
-    let _one_at_a_time = BUILD
-        .lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    static BUILT: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .parent()
         .expect("the workspace root")
         .to_owned();
     let release = !cfg!(debug_assertions);
-    let mut cargo = std::process::Command::new(std::env::var("CARGO").unwrap_or("cargo".into()));
-    cargo
-        .current_dir(&root)
-        .args(["build", "--quiet", "-p", package, "--bin", bin]);
-    if release {
-        cargo.arg("--release");
+    let built = BUILT.get_or_init(|| {
+        let mut cargo =
+            std::process::Command::new(std::env::var("CARGO").unwrap_or("cargo".into()));
+        cargo
+            .current_dir(&root)
+            .args(["build", "--quiet", "--workspace", "--bins"]);
+        // Without the variables `cargo test` set for this test (`CARGO_PKG_*`,
+        // `CARGO_MANIFEST_DIR`, ...): build scripts that watch any of them would otherwise see
+        // a changed environment and rebuild their crates (rustls, quinn, Zenoh) on every run.
+        for (key, _) in std::env::vars_os() {
+            let key = key.to_string_lossy();
+            if key.starts_with("CARGO_") && key != "CARGO_HOME" && key != "CARGO_TARGET_DIR" {
+                cargo.env_remove(key.as_ref());
+            }
+        }
+        if release {
+            cargo.arg("--release");
+        }
+        match cargo.status() {
+            Ok(s) if s.success() => Ok(()),
+            Ok(s) => Err(format!("cargo build --workspace --bins: {s}")),
+            Err(e) => Err(format!("running cargo: {e}")),
+        }
+    });
+    if let Err(why) = built {
+        panic!("building {package}'s {bin}: {why}");
     }
-    let status = cargo.status().expect("running cargo");
-    assert!(
-        status.success(),
-        "cargo build -p {package} --bin {bin} failed"
-    );
     let target = std::env::var_os("CARGO_TARGET_DIR")
         .map_or_else(|| root.join("target"), std::path::PathBuf::from);
     target
@@ -69,15 +82,16 @@ pub fn station_config(
     listen: u16,
     connect: Option<u16>,
 ) -> std::path::PathBuf {
-    station_config_at(
+    let connect = connect.map(|p| format!("tcp/127.0.0.1:{p}"));
+    station_config_with(
         dir,
         name,
-        &format!("tcp/127.0.0.1:{listen}"),
-        connect.map(|p| format!("tcp/127.0.0.1:{p}")).as_deref(),
+        &endpoints(&format!("tcp/127.0.0.1:{listen}"), connect.as_deref()),
     )
 }
 
-/// The same with any Zenoh endpoints (`tcp/10.77.2.2:7447`).
+/// The same with any Zenoh endpoints (`tcp/10.77.2.2:7447`; plaintext beyond loopback is
+/// declared isolated, as the test namespaces are).
 ///
 /// # Panics
 /// If the file cannot be written.
@@ -88,15 +102,30 @@ pub fn station_config_at(
     listen: &str,
     connect: Option<&str>,
 ) -> std::path::PathBuf {
+    let zenoh = endpoints(listen, connect) + "insecure_plaintext = true\n";
+    station_config_with(dir, name, &zenoh)
+}
+
+fn endpoints(listen: &str, connect: Option<&str>) -> String {
     let connect = connect
         .map(|e| format!("connect = [{e:?}]\n"))
         .unwrap_or_default();
+    format!("listen = [{listen:?}]\n{connect}")
+}
+
+/// A station's `--config` file in `dir` with `zenoh` as the body of its `[zenoh]` section
+/// (TOML, subsections after the keys), recording into `dir/<name>-recordings`.
+///
+/// # Panics
+/// If the file cannot be written.
+#[must_use]
+pub fn station_config_with(dir: &std::path::Path, name: &str, zenoh: &str) -> std::path::PathBuf {
     let path = dir.join(format!("{name}.toml"));
     let recordings = dir.join(format!("{name}-recordings"));
     std::fs::write(
         &path,
         format!(
-            "[zenoh]\nlisten = [{listen:?}]\n{connect}\n[recording]\ndir = {:?}\n",
+            "[recording]\ndir = {:?}\n\n[zenoh]\n{zenoh}",
             recordings.display().to_string()
         ),
     )
@@ -183,6 +212,30 @@ impl StationPair {
         pair.master_endpoint = master_listen.to_owned();
         pair.netns = Some((master_ns.to_owned(), slave_ns.to_owned()));
         pair
+    }
+
+    /// A pair whose `[zenoh]` sections are `master_zenoh` and `slave_zenoh` (see
+    /// [`station_config_with`]): behind routers, say.
+    #[must_use]
+    pub fn with_zenoh(tag: &str, master_zenoh: &str, slave_zenoh: &str) -> Self {
+        let mut pair = Self::new(tag);
+        pair.master_cfg = station_config_with(&pair.dir, "master", master_zenoh);
+        pair.slave_cfg = station_config_with(&pair.dir, "slave", slave_zenoh);
+        pair
+    }
+
+    /// The same pair with both control loops at `rate_hz` (`[realtime] rate_hz`).
+    ///
+    /// # Panics
+    /// If the configs cannot be rewritten.
+    #[must_use]
+    pub fn at_rate(self, rate_hz: f64) -> Self {
+        for cfg in [&self.master_cfg, &self.slave_cfg] {
+            let text = std::fs::read_to_string(cfg).expect("read config");
+            std::fs::write(cfg, format!("{text}\n[realtime]\nrate_hz = {rate_hz:?}\n"))
+                .expect("write config");
+        }
+        self
     }
 
     fn command(
@@ -335,6 +388,27 @@ impl Running {
     pub fn interrupt_and_wait(self) -> std::process::Output {
         self.signal(nix::sys::signal::Signal::SIGINT);
         self.wait()
+    }
+
+    /// The first line it prints on stdout (waits for it), e.g. a service saying it is up;
+    /// the rest of its stdout is then no longer collected.
+    ///
+    /// # Panics
+    /// If its stdout was not piped or it ended without printing a line.
+    #[must_use]
+    pub fn first_stdout_line(&mut self) -> String {
+        use std::io::BufRead;
+        let stdout = self
+            .child
+            .as_mut()
+            .and_then(|c| c.stdout.take())
+            .expect("a piped stdout");
+        let mut line = String::new();
+        std::io::BufReader::new(stdout)
+            .read_line(&mut line)
+            .expect("reading a child's stdout");
+        assert!(!line.is_empty(), "the child ended without printing a line");
+        line
     }
 
     /// Waits for it to end by itself and collects what it printed.

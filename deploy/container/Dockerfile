@@ -7,12 +7,14 @@ FROM rust:1.95-bookworm AS build
 WORKDIR /src
 COPY . .
 RUN cargo build --release --locked \
-        -p master-station -p slave-station -p web-status -p telehaptic-relay
+        -p master-station -p slave-station -p web-status -p telehaptic-relay -p telehaptic-router
 
 FROM debian:bookworm-slim
 RUN useradd --system --home /var/lib/telehaptic --create-home telehaptic
 COPY --from=build /src/target/release/master-station /src/target/release/slave-station \
-     /src/target/release/web-status /src/target/release/telehaptic-relay /usr/local/bin/
+     /src/target/release/web-status /src/target/release/telehaptic-relay \
+     /src/target/release/telehaptic-router /usr/local/bin/
 COPY deploy/configs/ /etc/telehaptic/
+COPY deploy/zenoh/*.json5 /etc/telehaptic/zenoh/
 USER telehaptic
 WORKDIR /var/lib/telehaptic

@@ -81,6 +81,31 @@ pub struct ZenohConfig {
     /// Zenoh's low-latency unicast transport (both sides must agree).
     #[serde(default)]
     pub low_latency: bool,
+    /// TLS with mutual authentication on every `tls/` endpoint: the lab CA and this
+    /// process's certificate (see `deploy/zenoh/gen-certs.sh`).
+    #[serde(default)]
+    pub tls: Option<ZenohTls>,
+    /// Allow plaintext (`tcp/`, `udp/`) endpoints beyond loopback. Off by default: a
+    /// station's samples and commands leave the machine only over TLS unless the network
+    /// is declared isolated (namespaces on one host, a lab-only cable).
+    #[serde(default)]
+    pub insecure_plaintext: bool,
+}
+
+/// The certificates of a TLS (mutual TLS) Zenoh link, PEM files.
+///
+/// The certificate is presented both when connecting and when listening, and peers must
+/// present one signed by `ca` too (`enable_mtls`); its common name is the subject Zenoh's
+/// access control matches (`master`, `slave`, `web-status`, `router-<site>`).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ZenohTls {
+    /// The lab CA certificate every peer's certificate must chain to.
+    pub ca: PathBuf,
+    /// This process's certificate.
+    pub certificate: PathBuf,
+    /// Its private key (PKCS#8).
+    pub key: PathBuf,
 }
 
 fn default_mode() -> String {
@@ -96,6 +121,8 @@ impl Default for ZenohConfig {
             multicast_scouting: false,
             config_file: None,
             low_latency: false,
+            tls: None,
+            insecure_plaintext: false,
         }
     }
 }
@@ -133,7 +160,9 @@ impl ZenohConfig {
             })
         };
         set("mode", format!("{:?}", self.mode))?;
-        if !self.listen.is_empty() {
+        // Nothing to listen on means no listener: Zenoh's own default would listen on every
+        // interface (`tcp/[::]:0` for a peer), in the clear.
+        if !self.listen.is_empty() || self.config_file.is_none() {
             set("listen/endpoints", json_list(&self.listen))?;
         }
         if !self.connect.is_empty() {
@@ -147,8 +176,114 @@ impl ZenohConfig {
             set("transport/unicast/lowlatency", "true".into())?;
             set("transport/unicast/qos/enabled", "false".into())?;
         }
+        if let Some(tls) = &self.tls {
+            for (setting, path) in [
+                ("tls.ca", &tls.ca),
+                ("tls.certificate", &tls.certificate),
+                ("tls.key", &tls.key),
+            ] {
+                std::fs::File::open(path).map_err(|e| ZenohError::Config {
+                    setting,
+                    reason: format!("{}: {e}", path.display()),
+                })?;
+            }
+            let path = |p: &PathBuf| format!("{:?}", p.display().to_string());
+            set("transport/link/tls/root_ca_certificate", path(&tls.ca))?;
+            set(
+                "transport/link/tls/listen_certificate",
+                path(&tls.certificate),
+            )?;
+            set("transport/link/tls/listen_private_key", path(&tls.key))?;
+            set(
+                "transport/link/tls/connect_certificate",
+                path(&tls.certificate),
+            )?;
+            set("transport/link/tls/connect_private_key", path(&tls.key))?;
+            set("transport/link/tls/enable_mtls", "true".into())?;
+            set("transport/link/tls/verify_name_on_connect", "true".into())?;
+        }
+        // Certificates from [zenoh.tls] or from the JSON5 file.
+        let have_tls = c
+            .get_json("transport/link/tls/root_ca_certificate")
+            .is_ok_and(|v| v != "null");
+        for (setting, key) in [
+            ("listen", "listen/endpoints"),
+            ("connect", "connect/endpoints"),
+        ] {
+            let endpoints = c.get_json(key).unwrap_or_default();
+            check_endpoints(
+                setting,
+                &endpoints,
+                &self.mode,
+                have_tls,
+                self.insecure_plaintext,
+            )?;
+        }
         Ok(c)
     }
+}
+
+/// Refuses what would send a station's traffic in the clear beyond this host, or ask for TLS
+/// without certificates. `endpoints` is Zenoh's JSON for the setting: a list, or a map from
+/// mode to list (of which `mode`'s counts).
+fn check_endpoints(
+    setting: &'static str,
+    endpoints: &str,
+    mode: &str,
+    have_tls: bool,
+    insecure_plaintext: bool,
+) -> Result<(), ZenohError> {
+    fn strings(v: &serde_json::Value, out: &mut Vec<String>) {
+        match v {
+            serde_json::Value::String(s) => out.push(s.clone()),
+            serde_json::Value::Array(a) => a.iter().for_each(|v| strings(v, out)),
+            serde_json::Value::Object(m) => m.values().for_each(|v| strings(v, out)),
+            _ => {}
+        }
+    }
+    let mut list = Vec::new();
+    if let Ok(v) = serde_json::from_str::<serde_json::Value>(endpoints) {
+        match v.as_object() {
+            Some(by_mode) => by_mode
+                .get(mode)
+                .into_iter()
+                .for_each(|v| strings(v, &mut list)),
+            None => strings(&v, &mut list),
+        }
+    }
+    for endpoint in list {
+        // `proto/address[?metadata][#config]`.
+        let (proto, rest) = endpoint.split_once('/').unwrap_or(("", &endpoint));
+        let address = rest.split(['?', '#']).next().unwrap_or(rest);
+        if proto == "tls" && !have_tls {
+            return Err(ZenohError::Config {
+                setting,
+                reason: format!(
+                    "{endpoint} is a TLS endpoint but no certificates are set ([zenoh.tls])"
+                ),
+            });
+        }
+        if matches!(proto, "tcp" | "udp" | "ws") && !insecure_plaintext && !is_loopback(address) {
+            return Err(ZenohError::Config {
+                setting,
+                reason: format!(
+                    "{endpoint} is plaintext beyond loopback: use tls/… with [zenoh.tls], or set \
+                     insecure_plaintext = true on an isolated network"
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Whether `host:port` names this host only (127.0.0.0/8, `::1`, `localhost`).
+fn is_loopback(address: &str) -> bool {
+    let host = address.rsplit_once(':').map_or(address, |(h, _)| h);
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    host == "localhost"
+        || host
+            .parse::<std::net::IpAddr>()
+            .is_ok_and(|ip| ip.is_loopback())
 }
 
 /// Opening Zenoh failed.
@@ -312,5 +447,79 @@ impl Link for ZenohLink {
             .wait()
             .map_err(transport)?;
         Ok(true)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config(toml_listen: &[&str], connect: &[&str]) -> ZenohConfig {
+        ZenohConfig {
+            listen: toml_listen.iter().map(|s| (*s).to_owned()).collect(),
+            connect: connect.iter().map(|s| (*s).to_owned()).collect(),
+            ..ZenohConfig::default()
+        }
+    }
+
+    #[test]
+    fn plaintext_stays_on_loopback_unless_declared_isolated() {
+        for ok in [
+            config(&["tcp/127.0.0.1:7447"], &["tcp/127.0.0.1:7448"]),
+            config(&["tcp/[::1]:7447"], &["udp/localhost:7448"]),
+        ] {
+            assert!(ok.to_zenoh().is_ok(), "{ok:?}");
+        }
+        let beyond = config(&[], &["tcp/10.77.2.2:7447"]);
+        let err = beyond.to_zenoh().unwrap_err().to_string();
+        assert!(
+            err.contains("`connect`") && err.contains("plaintext"),
+            "{err}"
+        );
+        let all = config(&["tcp/0.0.0.0:7447"], &[]);
+        assert!(all.to_zenoh().unwrap_err().to_string().contains("`listen`"));
+        let isolated = ZenohConfig {
+            insecure_plaintext: true,
+            ..beyond
+        };
+        assert!(isolated.to_zenoh().is_ok());
+    }
+
+    #[test]
+    fn tls_needs_readable_certificates() {
+        let bare = config(&[], &["tls/router-a.lab:7447"]);
+        let err = bare.to_zenoh().unwrap_err().to_string();
+        assert!(err.contains("no certificates"), "{err}");
+        let dir = std::env::temp_dir().join(format!("zenoh-tls-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for f in ["ca.pem", "master.pem"] {
+            std::fs::write(dir.join(f), "-----BEGIN CERTIFICATE-----\n").unwrap();
+        }
+        let tls = |key: &str| ZenohTls {
+            ca: dir.join("ca.pem"),
+            certificate: dir.join("master.pem"),
+            key: dir.join(key),
+        };
+        let missing_key = ZenohConfig {
+            tls: Some(tls("master.key")),
+            ..bare.clone()
+        };
+        let err = missing_key.to_zenoh().unwrap_err().to_string();
+        assert!(
+            err.contains("`tls.key`") && err.contains("master.key"),
+            "{err}"
+        );
+        std::fs::write(dir.join("master.key"), "").unwrap();
+        let c = ZenohConfig {
+            tls: Some(tls("master.key")),
+            ..bare
+        }
+        .to_zenoh()
+        .unwrap();
+        assert_eq!(
+            c.get_json("transport/link/tls/enable_mtls").unwrap(),
+            "true"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -12,6 +12,9 @@ use telehaptic_tests::{
     Running, StationPair, free_port, python_dir, recordings, summary, workspace_binary,
 };
 
+/// The stations' control rate in this test.
+const WEB_TEST_RATE_HZ: f64 = 5000.0;
+
 /// The bearer token the test's web-status is given through its environment.
 const TOKEN: &str = "web-status-test-token-42";
 
@@ -29,7 +32,13 @@ fn python_script(name: &str) -> std::path::PathBuf {
 
 #[test]
 fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
-    let pair = StationPair::new("web");
+    // At 5 kHz: two stations at 10 kHz take more than this 2-core machine has (measured per
+    // station: Zenoh's thread 56 %, the link thread 28 %, the control thread 41 % of a core),
+    // and web-status and Chromium, at ordinary priority under their SCHED_FIFO threads, were
+    // starved: the page showed both stations stale for a minute in CI. web-status is what this
+    // test is about; the 10 kHz loops are the live-trial tests'. (At 2 kHz the slave's force
+    // estimate spiked to 1.8 N after 33 s and faulted: the observers are tuned for 10 kHz.)
+    let pair = StationPair::new("web").at_rate(WEB_TEST_RATE_HZ);
     let http_port = free_port();
     let config = pair.dir.join("web-status.toml");
     std::fs::write(
@@ -92,9 +101,9 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
         .arg(format!("http://127.0.0.1:{http_port}"))
         .arg(format!("{}.slave", pair.trial))
         .arg(&screenshot)
-        // Up to 60 s for the card to show the slave engaged: in CI, Chromium took 12 s to start
+        // Up to 90 s for the card to show the slave engaged: in CI, Chromium took 12 s to start
         // and the page showed both stations stale for the next 30 s on the saturated cores.
-        .arg("60")
+        .arg("90")
         .output()
         .expect("python3 with selenium, and Debian's chromium and chromium-driver (.ci/run installs them)");
     eprintln!(
@@ -183,7 +192,7 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
         Some(pair.trial.as_str())
     );
     assert!(
-        one["body"]["status"]["timing"]["rate_hz"].as_f64().unwrap() > 9_000.0,
+        one["body"]["status"]["timing"]["rate_hz"].as_f64().unwrap() > 0.9 * WEB_TEST_RATE_HZ,
         "{one}"
     );
     assert_eq!(

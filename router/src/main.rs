@@ -1,0 +1,62 @@
+//! `telehaptic-router`: a site's Zenoh router (`--help` for the options).
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use zenoh::Wait;
+
+#[derive(Debug, Parser)]
+#[command(
+    version,
+    about = "A Zenoh router for a Telehaptic site (router-mode session; TLS and access control from its JSON5 configuration)."
+)]
+struct Args {
+    /// Zenoh JSON5 configuration (`deploy/zenoh/router-*.json5`); Zenoh's defaults if none.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override one setting, `KEY:VALUE` with a JSON5 value (repeatable), as `zenohd --cfg`:
+    /// `--cfg 'listen/endpoints:["tls/0.0.0.0:7447"]'`.
+    #[arg(long = "cfg")]
+    overrides: Vec<String>,
+    /// Check the configuration and exit without opening the session.
+    #[arg(long)]
+    check: bool,
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    let config = telehaptic_router::router_config(args.config.as_deref(), &args.overrides)
+        .context("router configuration refused")?;
+    if args.check {
+        println!("configuration ok");
+        return Ok(());
+    }
+    let listen = config.get_json("listen/endpoints").unwrap_or_default();
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, stop.clone()).context("installing signal handlers")?;
+    }
+    let session = zenoh::open(config)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .context("opening the router session (are the listen endpoints free and the certificates readable?)")?;
+    let listen: serde_json::Value = serde_json::from_str(&listen).unwrap_or_default();
+    // One line for scripts and tests: the router is up (its listeners are bound), and where.
+    println!(
+        "{}",
+        serde_json::json!({ "zid": session.info().zid().wait().to_string(), "listen": listen })
+    );
+    while !stop.load(Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    session
+        .close()
+        .wait()
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .context("closing the router session")?;
+    Ok(())
+}
