@@ -411,6 +411,16 @@ impl Running {
         line
     }
 
+    /// Whether it is still running (it has not exited or been killed).
+    ///
+    /// # Panics
+    /// If its state cannot be read.
+    #[must_use]
+    pub fn is_running(&mut self) -> bool {
+        let child = self.child.as_mut().expect("not yet waited for");
+        child.try_wait().expect("reading a child's state").is_none()
+    }
+
     /// Waits for it to end by itself and collects what it printed.
     ///
     /// # Panics

@@ -35,8 +35,11 @@ use crate::link::{Frame, FrameQueue, FrameReceiver, Link, LinkError};
 use crate::message::Role;
 use crate::status::StationStatus;
 
-/// The `ZENOH_RUNTIME` layout for stations: every Zenoh runtime handed over to `app`, so one
-/// worker thread does Zenoh's I/O (see the module docs for the measurements).
+/// The `ZENOH_RUNTIME` layout for stations (and the site router): every Zenoh runtime handed
+/// over to `app`, so one worker thread does Zenoh's I/O (see the module docs for the
+/// measurements). It also keeps Zenoh 1.10's TLS link sound: that link reads and writes one
+/// rustls stream from two tasks without a lock between them (eclipse-zenoh/zenoh#2557), a
+/// data race only when the tasks run on different threads.
 pub const STATION_RUNTIME: &str =
     "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app))";
 

@@ -27,7 +27,15 @@ struct Args {
     check: bool,
 }
 
+#[allow(unsafe_code)]
 fn main() -> Result<()> {
+    // One thread for all of Zenoh's I/O, as in the stations. Zenoh 1.10's TLS link reads and
+    // writes one rustls stream from two tasks through an `UnsafeCell` (eclipse-zenoh/zenoh
+    // #2557, open): on several worker threads that is a data race, and here it crashed the
+    // router within seconds of a 2 kHz station pair (SIGILL in rustls's `check_error` on the
+    // tx thread). On one thread the two tasks never run at once.
+    // SAFETY: first statement of `main`, before any other thread exists.
+    unsafe { protocol::zenoh_link::use_station_runtime() };
     let args = Args::parse();
     let config = telehaptic_router::router_config(args.config.as_deref(), &args.overrides)
         .context("router configuration refused")?;

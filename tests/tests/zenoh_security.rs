@@ -23,12 +23,13 @@ use zenoh::Wait;
 ///
 /// Measured on this 2-core machine: through one router over plain TCP, 2 kHz stations
 /// exchanged 7 517 of 7 598 samples (RTT p50 1.6 ms) and 10 kHz ones 5 277 of 39 981 (RTT
-/// p50 487 ms); over TLS, through one router or two, even 2 kHz lost most samples (581 and 19
-/// of ~8 000 arrived), while two Python clients passed 98 % at 5 kHz through both routers over
-/// TLS. Until that is understood the test holds the two-site path to what does work: the
-/// handshake pairs the stations through both routers over mutual TLS with the access control
-/// on, and web-status's identity sees both stations' status and presence. The delivered
-/// fraction is printed.
+/// p50 487 ms, the cores saturated). Over TLS a multi-threaded router crashed within seconds
+/// (Zenoh's TLS link races, see `router/`); on one thread it survives but passes only about 30 %
+/// of a 2 kHz pair's samples through two routers (RTT p50 11 ms). Until that is better the
+/// test holds the two-site path to what does work: the handshake pairs the stations through
+/// both routers over mutual TLS with the access control on, the routers stay up, and
+/// web-status's identity sees both stations' status and presence. The delivered fraction is
+/// printed.
 const TWO_SITE_RATE_HZ: f64 = 2000.0;
 
 /// The routers and stations of one test at a time (two cores).
@@ -55,7 +56,7 @@ struct Lab {
     rogue: PathBuf,
     port_a: u16,
     port_b: u16,
-    _routers: Vec<Running>,
+    routers: Vec<Running>,
 }
 
 fn gen_certs(out: &Path, ca_name: &str) {
@@ -89,7 +90,7 @@ impl Lab {
             rogue,
             port_a,
             port_b,
-            _routers: vec![router_a, router_b],
+            routers: vec![router_a, router_b],
         }
     }
 
@@ -187,7 +188,7 @@ fn collect(
 #[test]
 fn stations_pair_across_two_sites_through_routers_over_mutual_tls() {
     let _serial = serial();
-    let lab = Lab::new("two-site-lab");
+    let mut lab = Lab::new("two-site-lab");
     let section = |name: &str, port: u16| {
         let c = lab.client(name, port, &lab.certs);
         let tls = c.tls.as_ref().unwrap();
@@ -231,6 +232,10 @@ fn stations_pair_across_two_sites_through_routers_over_mutual_tls() {
         tokens.push(t.key_expr().to_string());
     }
     let (m, s) = (master.wait(), slave.wait());
+    // Zenoh's TLS link crashed a multi-threaded router under this load (see `router/`).
+    for (router, name) in lab.routers.iter_mut().zip(["router-a", "router-b"]) {
+        assert!(router.is_running(), "{name} died during the trial");
+    }
     let (m, s) = (summary("master", &m), summary("slave", &s));
     for (name, v, peer) in [("master", &m, &s), ("slave", &s, &m)] {
         assert_eq!(v["sessions"].as_u64(), Some(1), "{name} paired: {v}");
