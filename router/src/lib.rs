@@ -59,10 +59,10 @@ pub fn router_config(
     };
     if file.is_some() {
         // A file written for a client would silently become a router: refuse instead. (A file
-        // that leaves `mode` out reads as Zenoh's default, `peer`.)
+        // that leaves `mode` out reads as `null` or as Zenoh's default, `peer`.)
         let mode = config.get_json("mode").unwrap_or_default();
         let mode = mode.trim_matches('"');
-        if mode != "router" && mode != "peer" {
+        if !matches!(mode, "router" | "peer" | "null") {
             return Err(RouterConfigError::Mode(mode.to_owned()));
         }
     }
