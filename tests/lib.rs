@@ -225,15 +225,20 @@ impl StationPair {
     }
 
     /// The same pair with both control loops at `rate_hz` (`[realtime] rate_hz`).
+    #[must_use]
+    pub fn at_rate(self, rate_hz: f64) -> Self {
+        self.with_realtime(&format!("rate_hz = {rate_hz:?}"))
+    }
+
+    /// The same pair with `body` as both stations' `[realtime]` section.
     ///
     /// # Panics
     /// If the configs cannot be rewritten.
     #[must_use]
-    pub fn at_rate(self, rate_hz: f64) -> Self {
+    pub fn with_realtime(self, body: &str) -> Self {
         for cfg in [&self.master_cfg, &self.slave_cfg] {
             let text = std::fs::read_to_string(cfg).expect("read config");
-            std::fs::write(cfg, format!("{text}\n[realtime]\nrate_hz = {rate_hz:?}\n"))
-                .expect("write config");
+            std::fs::write(cfg, format!("{text}\n[realtime]\n{body}\n")).expect("write config");
         }
         self
     }

@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use protocol::impair::ImpairmentProfile;
+use protocol::impair::{ImpairmentProfile, Loss};
 use telehaptic_tests::{Running, StationPair, netns_unavailable, summary, workspace_binary};
 
 /// The profiles run, by file name; N0 (no impairment) first, as the path's own round trip.
@@ -121,30 +121,46 @@ fn station_round_trips_through_the_relay_match_each_profile() {
         );
         let profile =
             ImpairmentProfile::from_toml(&std::fs::read_to_string(&file).unwrap()).unwrap();
-        let expected_ms =
-            2.0 * telehaptic_relay::expected_one_way_ms(&profile, 10_000.0, 5.0, true).unwrap();
+        let one_way = |p: &ImpairmentProfile| {
+            2.0 * telehaptic_relay::expected_one_way_ms(p, 10_000.0, 5.0, true).unwrap()
+        };
+        // Over TCP a lost piece holds the stream behind it for a retransmission, and how many
+        // samples share a piece (a segment the relay reads at once) depends on the machine's
+        // load. A profile with loss therefore predicts a range: from what it gives without
+        // loss up to what it gives when every sample is its own piece (the worst case). CI
+        // measured L1 at 142.6 ms in one run and 302 ms in another.
+        let lossless = ImpairmentProfile {
+            loss: Loss::None,
+            ..profile.clone()
+        };
+        let expected_ms = (one_way(&lossless), one_way(&profile));
         let rtt = |v: &serde_json::Value| v["rtt_p50_us"].as_f64().map(|us| us / 1e3);
         rows.push((name, expected_ms, rtt(&m), rtt(&s)));
     }
     let stats: serde_json::Value = serde_json::from_str(&net.ctl(&relay, &["stats"])).unwrap();
     eprintln!("| profile | expected RTT (ms) | master RTT p50 (ms) | slave RTT p50 (ms) |");
     eprintln!("|---|---|---|---|");
-    for (name, expected, m, s) in &rows {
+    for (name, (low, high), m, s) in &rows {
+        let expected = if low == high {
+            format!("{low:.1}")
+        } else {
+            format!("{low:.1}–{high:.1}")
+        };
         eprintln!(
-            "| {name} | {expected:.1} | {} | {} |",
+            "| {name} | {expected} | {} | {} |",
             m.map_or("–".into(), |v| format!("{v:.1}")),
             s.map_or("–".into(), |v| format!("{v:.1}"))
         );
     }
     // What the path itself costs (N0), added to what each profile predicts for a stream.
     let baseline_ms = rows[0].2.expect("a round trip without impairment");
-    for (name, expected, m, s) in &rows[1..] {
-        let expected = expected + baseline_ms;
+    for (name, (low, high), m, s) in &rows[1..] {
+        let (low, high) = (low + baseline_ms, high + baseline_ms);
         for (who, got) in [("master", m), ("slave", s)] {
             let got = got.unwrap_or_else(|| panic!("{name}: the {who} measured no round trip"));
             assert!(
-                (got - expected).abs() <= 0.10 * expected,
-                "{name}: the {who} measured {got:.1} ms; the profile predicts {expected:.1} ms"
+                got >= 0.9 * low && got <= 1.1 * high,
+                "{name}: the {who} measured {got:.1} ms; the profile predicts {low:.1}–{high:.1} ms"
             );
         }
     }
@@ -158,7 +174,11 @@ fn station_round_trips_through_the_relay_match_each_profile() {
         "two directions per trial"
     );
     for d in directions {
-        assert!(d["delivered"].as_u64().unwrap() > 10_000, "{d}");
+        // A trial's worth of samples: 5 s at 10 kHz is about 3.6 MB each way. Counted in bytes,
+        // because a piece is what one read of the TCP stream gave the relay, and how many
+        // samples share one moves with the machine's load (one run here: 8 122 pieces).
+        assert!(d["bytes_in"].as_u64().unwrap() > 1_000_000, "{d}");
+        assert!(d["delivered"].as_u64().unwrap() > 0, "{d}");
         let (p50, p99) = (
             d["release_error_p50_us"].as_f64().unwrap(),
             d["release_error_p99_us"].as_f64().unwrap(),

@@ -13,7 +13,7 @@ use telehaptic_tests::{
 };
 
 /// The stations' control rate in this test.
-const WEB_TEST_RATE_HZ: f64 = 5000.0;
+const WEB_TEST_RATE_HZ: f64 = 10_000.0;
 
 /// The bearer token the test's web-status is given through its environment.
 const TOKEN: &str = "web-status-test-token-42";
@@ -32,13 +32,15 @@ fn python_script(name: &str) -> std::path::PathBuf {
 
 #[test]
 fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
-    // At 5 kHz: two stations at 10 kHz take more than this 2-core machine has (measured per
-    // station: Zenoh's thread 56 %, the link thread 28 %, the control thread 41 % of a core),
-    // and web-status and Chromium, at ordinary priority under their SCHED_FIFO threads, were
-    // starved: the page showed both stations stale for a minute in CI. web-status is what this
-    // test is about; the 10 kHz loops are the live-trial tests'. (At 2 kHz the slave's force
-    // estimate spiked to 1.8 N after 33 s and faulted: the observers are tuned for 10 kHz.)
-    let pair = StationPair::new("web").at_rate(WEB_TEST_RATE_HZ);
+    // Ordinary scheduling for the stations' threads: two 10 kHz stations under SCHED_FIFO take
+    // most of this 2-core machine, and web-status and Chromium, below them, were starved (the
+    // page showed both stations stale for a minute in CI). Under ordinary scheduling the
+    // browser gets its share and the stations miss more deadlines (13–15 % beside a busy
+    // loop here) but stay engaged. Running slower is not a way out: at 2 and 5 kHz the slave's
+    // force estimate spiked and faulted (the observers are tuned for 10 kHz).
+    let pair = StationPair::new("web").with_realtime(&format!(
+        "rate_hz = {WEB_TEST_RATE_HZ:?}\nfifo_priority = 0\nio_fifo_priority = 0"
+    ));
     let http_port = free_port();
     let config = pair.dir.join("web-status.toml");
     std::fs::write(
@@ -192,7 +194,8 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
         Some(pair.trial.as_str())
     );
     assert!(
-        one["body"]["status"]["timing"]["rate_hz"].as_f64().unwrap() > 0.9 * WEB_TEST_RATE_HZ,
+        // The measured rate: ordinary scheduling misses deadlines (see the pair above).
+        one["body"]["status"]["timing"]["rate_hz"].as_f64().unwrap() > 0.7 * WEB_TEST_RATE_HZ,
         "{one}"
     );
     assert_eq!(
