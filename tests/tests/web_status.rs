@@ -49,8 +49,10 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
             // Connected to both stations, as the default configuration is: a master found only
             // through the slave's gossip came and went under load in debug builds. Exports stop
             // at 16 MiB (the pre-trial's recording is 4 MB): a debug build summarising a running
-            // trial's 64 MiB took longer than schemathesis's 10 s timeout.
-            "listen = \"127.0.0.1:{http_port}\"\n[zenoh]\nconnect = [{:?}, {:?}]\n[limits]\nexport_bytes = 16777216\n",
+            // trial's 64 MiB took longer than schemathesis's 10 s timeout. Queries wait up to
+            // 10 s: in CI a recording chunk took longer than the default 2 s from a station
+            // sharing the cores under ordinary scheduling (see the pair above).
+            "listen = \"127.0.0.1:{http_port}\"\n[zenoh]\nconnect = [{:?}, {:?}]\n[limits]\nexport_bytes = 16777216\nquery_timeout_s = 10.0\n",
             pair.slave_endpoint, pair.master_endpoint
         ),
     )

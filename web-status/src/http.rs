@@ -231,9 +231,10 @@ impl From<FetchError> for ApiError {
             FetchError::NoAnswer(_) => ApiError::NotFound(e.to_string()),
             FetchError::Refused(f) if f.code == 404 => ApiError::NotFound(f.error.clone()),
             FetchError::Refused(f) if f.code == 400 => ApiError::BadRequest(f.error.clone()),
-            FetchError::Refused(_) | FetchError::Malformed(_) | FetchError::Zenoh(_) => {
-                ApiError::BadGateway(e.to_string())
-            }
+            FetchError::Refused(_)
+            | FetchError::Malformed(_)
+            | FetchError::Zenoh(_)
+            | FetchError::TimedOut { .. } => ApiError::BadGateway(e.to_string()),
         }
     }
 }

@@ -15,6 +15,7 @@ use protocol::recordings::{
     RecordingName, RecordingRequest,
 };
 use serde::Serialize;
+use zenoh::bytes::Encoding;
 use zenoh::query::{ConsolidationMode, QueryTarget};
 
 use crate::registry::StationId;
@@ -109,6 +110,14 @@ pub enum FetchError {
     /// No station answered in time.
     #[error("no answer from station {0} (not running, or unreachable)")]
     NoAnswer(String),
+    /// A station holds the key but did not answer within the query timeout.
+    #[error("no answer to {key} within {after_s} s (the station is busy or unreachable)")]
+    TimedOut {
+        /// The key queried.
+        key: String,
+        /// The timeout (s).
+        after_s: f64,
+    },
     /// The station refused (its code and reason).
     #[error("station refused: {}", .0.error)]
     Refused(RecordingFault),
@@ -153,13 +162,21 @@ impl RecordingsClient {
             .timeout(self.timeout)
             .await
             .map_err(|e| FetchError::Zenoh(e.to_string()))?;
-        let (mut ok, mut refused) = (Vec::new(), None);
+        let (mut ok, mut refused, mut timed_out) = (Vec::new(), None, false);
         while let Ok(reply) = replies.recv_async().await {
             match reply.result() {
                 Ok(sample) => ok.push((
                     sample.key_expr().as_str().to_owned(),
                     sample.payload().to_bytes().into_owned(),
                 )),
+                // Zenoh's own reply once the timeout passes with a queryable still silent
+                // (zenoh 1.10 `session.rs`): no answer, not a station's refusal.
+                Err(e)
+                    if *e.encoding() == Encoding::ZENOH_STRING
+                        && e.payload().to_bytes().as_ref() == b"Timeout" =>
+                {
+                    timed_out = true;
+                }
                 Err(e) => {
                     let bytes = e.payload().to_bytes();
                     refused = Some(match serde_json::from_slice::<RecordingFault>(&bytes) {
@@ -173,6 +190,10 @@ impl RecordingsClient {
         }
         match (ok.is_empty(), refused) {
             (true, Some(refusal)) => Err(refusal),
+            (true, None) if timed_out => Err(FetchError::TimedOut {
+                key: key.to_owned(),
+                after_s: self.timeout.as_secs_f64(),
+            }),
             _ => Ok(ok),
         }
     }
@@ -193,7 +214,12 @@ impl RecordingsClient {
     pub async fn list(&self) -> Result<Vec<RecordingView>, FetchError> {
         let key = format!("{PREFIX}/*/*/recordings/index");
         let mut views = Vec::new();
-        for (reply_key, payload) in self.query(&key).await? {
+        let replies = match self.query(&key).await {
+            // Only silent stations: none to list.
+            Err(FetchError::TimedOut { .. }) => Vec::new(),
+            other => other?,
+        };
+        for (reply_key, payload) in replies {
             let Ok(StationKey {
                 trial,
                 role,
@@ -318,5 +344,45 @@ mod tests {
         ] {
             assert!(bad.parse::<RecordingId>().is_err(), "{bad}");
         }
+    }
+
+    /// A station that holds its recordings key but does not answer in time is a timeout
+    /// (502 naming the key and the wait), not "malformed data", and the index skips it.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_silent_station_times_out_and_the_index_skips_it() {
+        let mut config = zenoh::Config::default();
+        for (key, value) in [
+            ("mode", "\"peer\""),
+            ("listen/endpoints", "[]"),
+            ("scouting/multicast/enabled", "false"),
+        ] {
+            config.insert_json5(key, value).unwrap();
+        }
+        let session = zenoh::open(config).await.unwrap();
+        // Holds every query without answering until the test ends.
+        let held = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let sink = held.clone();
+        let _queryable = session
+            .declare_queryable("telehaptic/t/slave/recordings/**")
+            .callback(move |q| sink.lock().unwrap().push(q))
+            .await
+            .unwrap();
+        let client = RecordingsClient::new(session.clone(), Duration::from_millis(200));
+        let id: RecordingId = "t.slave.t-slave-1765000000000".parse().unwrap();
+        match client.info(&id).await {
+            Err(FetchError::TimedOut { key, after_s }) => {
+                assert_eq!(
+                    key,
+                    "telehaptic/t/slave/recordings/t-slave-1765000000000/info"
+                );
+                assert!((after_s - 0.2).abs() < 1e-9);
+            }
+            other => panic!("expected a timeout, got {other:?}"),
+        }
+        assert!(
+            !held.lock().unwrap().is_empty(),
+            "the query reached the station"
+        );
+        assert_eq!(client.list().await.unwrap(), Vec::new());
     }
 }
