@@ -43,8 +43,21 @@ async fn shutdown_signal() {
     }
 }
 
-#[tokio::main]
-async fn main() -> Result<()> {
+#[allow(unsafe_code)]
+fn main() -> Result<()> {
+    // One thread for all of Zenoh's I/O, as in the stations and the router: Zenoh 1.10's TLS
+    // link is a data race on several threads (eclipse-zenoh/zenoh#2557), and web-status joins
+    // a two-site deployment over TLS. HTTP keeps tokio's multi-threaded runtime.
+    // SAFETY: first statement of `main`, before any other thread exists.
+    unsafe { protocol::zenoh_link::use_station_runtime() };
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?
+        .block_on(serve())
+}
+
+async fn serve() -> Result<()> {
     let args = Args::parse();
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
