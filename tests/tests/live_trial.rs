@@ -167,7 +167,7 @@ fn a_slave_refuses_a_master_running_another_law_and_both_say_why() {
 #[test]
 #[ignore = "fails on the 2-core VM: under a 10 kHz pair the recorder writes slower than the \
             loop (3 s of periods took 9.5 s to reach the file), so a kill loses seconds \
-            (measured 4.1-7.2 s, limit 0.15 s); run with `--ignored`"]
+            (measured 1.3-7.2 s over 5 runs, limit 0.15 s); run with `--ignored`"]
 fn a_killed_master_leaves_a_readable_recording_and_a_restarted_one_rejoins_without_a_jump() {
     let _serial = serial();
     let pair = StationPair::new("live-rejoin");
