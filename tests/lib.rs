@@ -1,5 +1,8 @@
 //! Helpers for the cross-process tests in `tests/tests/`.
 
+pub mod checks;
+pub mod netem;
+
 use std::net::TcpListener;
 use std::process::Command;
 
@@ -199,7 +202,7 @@ impl StationPair {
     #[must_use]
     pub fn in_namespaces(
         tag: &str,
-        (master_ns, slave_ns): (&str, &str),
+        namespaces: (&str, &str),
         slave_listen: &str,
         master_listen: &str,
         master_connect: &str,
@@ -210,8 +213,14 @@ impl StationPair {
             station_config_at(&pair.dir, "master", master_listen, Some(master_connect));
         pair.slave_endpoint = slave_listen.to_owned();
         pair.master_endpoint = master_listen.to_owned();
-        pair.netns = Some((master_ns.to_owned(), slave_ns.to_owned()));
-        pair
+        pair.inside(namespaces)
+    }
+
+    /// The same pair run in network namespaces (master's, slave's), with `ip netns exec`.
+    #[must_use]
+    pub fn inside(mut self, (master_ns, slave_ns): (&str, &str)) -> Self {
+        self.netns = Some((master_ns.to_owned(), slave_ns.to_owned()));
+        self
     }
 
     /// A pair whose `[zenoh]` sections are `master_zenoh` and `slave_zenoh` (see
@@ -447,4 +456,49 @@ impl Drop for Running {
             let _ = child.wait();
         }
     }
+}
+
+/// `deploy/zenoh/router.json5` as the site router `name` (its certificate in `certs`, from
+/// `deploy/zenoh/gen-certs.sh`), listening on `listen` (`tls/127.0.0.1:7447`) and connecting
+/// to the routers at `connect`, inside network namespace `netns` if given; returns once it
+/// says it is up.
+///
+/// # Panics
+/// If it cannot start or says nothing.
+#[must_use]
+pub fn site_router(
+    certs: &std::path::Path,
+    name: &str,
+    listen: &str,
+    connect: &[String],
+    netns: Option<&str>,
+) -> Running {
+    let path = |f: &str| format!("{:?}", certs.join(f).display().to_string());
+    let (pem, key) = (path(&format!("{name}.pem")), path(&format!("{name}.key")));
+    let bin = workspace_binary("telehaptic-router", "telehaptic-router");
+    let mut command = match netns {
+        Some(ns) => {
+            let mut c = Command::new("ip");
+            c.args(["netns", "exec", ns]).arg(bin);
+            c
+        }
+        None => Command::new(bin),
+    };
+    let tls = |key: &str, value: &str| format!("transport/link/tls/{key}:{value}");
+    command
+        .arg("--config")
+        .arg(netem::repo().join("deploy/zenoh/router.json5"))
+        .args(["--cfg", &format!("listen/endpoints:[{listen:?}]")])
+        .args(["--cfg", &format!("connect/endpoints:{connect:?}")])
+        .args(["--cfg", &tls("root_ca_certificate", &path("ca.pem"))])
+        .args(["--cfg", &tls("listen_certificate", &pem)])
+        .args(["--cfg", &tls("listen_private_key", &key)])
+        .args(["--cfg", &tls("connect_certificate", &pem)])
+        .args(["--cfg", &tls("connect_private_key", &key)])
+        .stdout(std::process::Stdio::piped());
+    let mut running = Running::spawn(&mut command);
+    let up: serde_json::Value =
+        serde_json::from_str(&running.first_stdout_line()).expect("the router's JSON line");
+    assert!(up["zid"].is_string(), "{up}");
+    running
 }

@@ -918,6 +918,10 @@ impl<L: Link, C: Clock> Link for Impaired<L, C> {
         // Operator commands come from the status service, not over the impaired peer link.
         self.inner.try_recv_command()
     }
+
+    fn frames_refused(&self) -> u64 {
+        self.inner.frames_refused()
+    }
 }
 
 #[cfg(test)]

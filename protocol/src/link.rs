@@ -125,6 +125,12 @@ pub trait Link {
     /// [`LinkError`] if the link is unusable.
     fn try_recv_control(&mut self) -> Result<Option<Frame>, LinkError>;
 
+    /// Frames that reached this link but could not be frames (oversized) and were never
+    /// queued, since it opened; transports without such a check refuse none.
+    fn frames_refused(&self) -> u64 {
+        0
+    }
+
     /// Publishes this station's status where monitoring clients read it. Returns whether the
     /// transport has a status channel: the default (in-memory and point-to-point links) has
     /// none and publishes nothing.
@@ -157,6 +163,7 @@ pub(crate) struct FrameQueue {
     arrived_async: tokio::sync::Notify,
     capacity: usize,
     dropped: AtomicU64,
+    refused: AtomicU64,
 }
 
 impl FrameQueue {
@@ -168,6 +175,7 @@ impl FrameQueue {
             arrived_async: tokio::sync::Notify::new(),
             capacity,
             dropped: AtomicU64::new(0),
+            refused: AtomicU64::new(0),
         }
     }
 
@@ -189,14 +197,18 @@ impl FrameQueue {
         self.arrived_async.notify_one();
     }
 
-    /// A transport's receive callback: queues a copy of `bytes`, counting what cannot be a frame.
+    /// A transport's receive callback: queues a copy of `bytes`, counting what cannot be a frame
+    /// (oversized: hostile or broken senders) as refused, apart from what the consumer was too
+    /// slow for.
     #[cfg_attr(not(any(feature = "zenoh", feature = "quic")), allow(dead_code))]
     pub(crate) fn deliver(&self, bytes: &[u8]) {
         match Frame::from_slice(bytes) {
             Ok(frame) => {
                 let _ = self.push_dropping_oldest(frame);
             }
-            Err(_) => self.count_drop(),
+            Err(_) => {
+                self.refused.fetch_add(1, Ordering::Relaxed);
+            }
         }
     }
 
@@ -245,10 +257,9 @@ impl FrameQueue {
         self.dropped.load(Ordering::Relaxed)
     }
 
-    /// Counts a frame lost before it could be queued.
-    #[cfg_attr(not(any(feature = "zenoh", feature = "quic")), allow(dead_code))]
-    fn count_drop(&self) {
-        self.dropped.fetch_add(1, Ordering::Relaxed);
+    /// Frames that arrived but could not be frames (more than [`MAX_FRAME_BYTES`]).
+    pub(crate) fn refused(&self) -> u64 {
+        self.refused.load(Ordering::Relaxed)
     }
 }
 
@@ -325,6 +336,7 @@ mod tests {
     fn async_receive_wakes_on_a_frame_pushed_from_another_thread() {
         let q = Arc::new(FrameQueue::new(4));
         let rx = FrameReceiver(q.clone());
+        let q2 = q.clone();
         let rt = tokio::runtime::Builder::new_current_thread()
             .enable_time()
             .build()
@@ -340,7 +352,8 @@ mod tests {
             .unwrap();
         assert_eq!(got.as_slice(), &[9, 9]);
         producer.join().unwrap();
-        assert_eq!(rx.dropped(), 1, "the oversize frame is counted, not queued");
+        assert_eq!(rx.dropped(), 0, "nothing was too late");
+        assert_eq!(q2.refused(), 1, "the oversize frame is counted, not queued");
         assert!(rx.try_recv().unwrap().is_none());
     }
 }

@@ -554,6 +554,10 @@ impl Link for QuicLink {
         let frame = self.controls.pop()?;
         self.closed_if_empty(frame)
     }
+
+    fn frames_refused(&self) -> u64 {
+        self.samples.refused()
+    }
 }
 
 #[cfg(test)]

@@ -102,6 +102,9 @@ pub struct LinkStatus {
     pub samples_received: u64,
     /// Remote samples never seen (gaps in their sequence numbers) since start.
     pub samples_lost: u64,
+    /// Frames refused since start: ones on the station's keys that did not decode (garbage,
+    /// another pair's or protocol version's) and oversized ones dropped on arrival.
+    pub frames_rejected: u64,
 }
 
 /// Tracking and forces over the last status interval.
@@ -137,7 +140,7 @@ pub struct RecorderStatus {
 }
 
 /// The current schema version.
-pub const STATUS_SCHEMA: u32 = 3;
+pub const STATUS_SCHEMA: u32 = 4;
 
 impl StationStatus {
     /// A complete status as a station would publish it, for tests here and in other crates.
@@ -168,6 +171,7 @@ impl StationStatus {
                 samples_sent: 10_000,
                 samples_received: 9_990,
                 samples_lost: 10,
+                frames_rejected: 2,
             },
             tracking: TrackingStatus {
                 position_rms_error_m: 2e-6,

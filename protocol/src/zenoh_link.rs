@@ -1,8 +1,8 @@
 //! The Zenoh link (zenoh 1.10): peer mode by default with explicit endpoints, optional
 //! multicast scouting, client mode to routers, or a full Zenoh JSON5 configuration file.
 //!
-//! Samples go on `telehaptic/<trial>/<role>/state` with express (no batching), real-time
-//! priority and congestion control *drop*: a late sample is worth nothing to a control loop.
+//! Samples go on `telehaptic/<trial>/<role>/state` at real-time priority with congestion
+//! control *drop*: a late sample is worth nothing to a control loop.
 //! Control frames go on `…/control` at interactive-high priority with congestion control
 //! *block*, so they are not dropped. A station also takes operator commands (e-stop,
 //! acknowledge) on its own `…/command` key, from a status service. Each station holds a liveliness token on
@@ -22,6 +22,20 @@
 //! low-latency transport to p50 91–131 µs and p99 166–208 µs at 1 kHz, p50 102–157 µs and
 //! p99 179–370 µs at 10 kHz, without drops (run-to-run spread on this VM; README has the
 //! table). Stations call [`use_station_runtime`] first thing in `main`.
+//!
+//! ## Samples are batched under back-pressure (not express)
+//! Zenoh sends a message at once when the link is free and batches only when it is not
+//! (adaptive batching, `transport/link/tx/batching`, held at most 1 ms). An *express* message
+//! is never batched: it takes a whole batch of its priority's queue (two batches deep). Over
+//! TLS at 10 kHz the link was busy often enough that the real-time queue was never empty, and
+//! the transmit task, which serves priorities strictly in order, never reached the status
+//! messages below it: web-status, in the master's namespace, received no status from either
+//! station for a 25 s trial (fault drills, `tests/tests/fault_drills.rs`), and the pair was
+//! engaged 73 % of the time with 112 safety transitions. With the samples batched it received
+//! about ten a second, and the same pair was engaged 95 % of the time with 17 transitions.
+//! On plain TCP loopback (`link_latency --only zenoh-tcp`, one run each, same machine) the
+//! round trip barely moves: at 1 kHz p50 200 → 191 µs and p99 602 → 566 µs; at 10 kHz p50
+//! 165 → 170 µs and p99 833 → 1 606 µs, with 31 samples lost before and none after.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -341,7 +355,8 @@ impl ZenohLink {
             .declare_publisher(key(role, Stream::State))
             .congestion_control(CongestionControl::Drop)
             .priority(Priority::RealTime)
-            .express(true)
+            // Not express: see "Samples are batched under back-pressure" in the module docs.
+            .express(false)
             .wait()
             .map_err(err)?;
         let control = session
@@ -438,6 +453,10 @@ impl Link for ZenohLink {
 
     fn try_recv_command(&mut self) -> Result<Option<Frame>, LinkError> {
         self.commands.pop()
+    }
+
+    fn frames_refused(&self) -> u64 {
+        self.samples.refused() + self.controls.refused() + self.commands.refused()
     }
 
     /// Publishes the status as JSON on `telehaptic/<trial>/<role>/status`.

@@ -194,7 +194,8 @@ pub struct LiveSummary {
     pub samples_sent: u64,
     /// Samples received (after impairment) and decoded.
     pub samples_received: u64,
-    /// Frames that did not decode as samples.
+    /// Frames refused: sample, control or command frames that did not decode (or were not what
+    /// their key carries), and oversized ones the transport dropped on arrival.
     pub frames_rejected: u64,
     /// Samples dropped because a ring between the threads was full.
     pub ring_drops: u64,
@@ -285,6 +286,7 @@ fn pump<L: Link>(
     let start = Instant::now();
     let mut handshake = Handshake::new(hello);
     let mut last_seq: Option<u32> = None;
+    let mut oversized_seen = 0;
     let mut received = Message::Heartbeat(Heartbeat {
         seq: 0,
         sender_time_ns: 0,
@@ -326,7 +328,7 @@ fn pump<L: Link>(
             let message = match protocol::decode(frame.as_slice(), &Expect::ANY) {
                 Ok((_, m)) => m,
                 Err(e) => {
-                    tracing::warn!(station = name, error = %e, "control frame refused");
+                    refuse(shared, name, "control", &e);
                     continue;
                 }
             };
@@ -368,11 +370,22 @@ fn pump<L: Link>(
                     take_command(command, "operator", name, shared);
                 }
                 Ok((_, other)) => {
-                    tracing::warn!(station = name, kind = ?other.kind(), "non-command on the command key refused");
+                    refuse(
+                        shared,
+                        name,
+                        "command",
+                        &format!("a {:?}, not a command", other.kind()),
+                    );
                 }
-                Err(e) => tracing::warn!(station = name, error = %e, "command frame refused"),
+                Err(e) => refuse(shared, name, "command", &e),
             }
         }
+        // Oversized frames the transport refused before queueing them.
+        let oversized = link.frames_refused();
+        shared
+            .rejected
+            .fetch_add(oversized.saturating_sub(oversized_seen), Ordering::Relaxed);
+        oversized_seen = oversized;
         if let Some(hello) = handshake.poll(now_s) {
             send_control(&mut link, &hello);
         }
@@ -382,6 +395,15 @@ fn pump<L: Link>(
             }
         }
         std::thread::sleep(Duration::from_micros(LINK_POLL_US));
+    }
+}
+
+/// Counts a refused control or command frame, logging the 1st, 2nd, 4th, 8th… so that a
+/// sender flooding garbage cannot flood the log too.
+fn refuse(shared: &Shared, station: &str, key: &str, why: &dyn std::fmt::Display) {
+    let n = shared.rejected.fetch_add(1, Ordering::Relaxed) + 1;
+    if n.is_power_of_two() {
+        tracing::warn!(station, key, error = %why, refused = n, "frame refused");
     }
 }
 
@@ -594,6 +616,7 @@ impl Monitor {
                 samples_sent: shared.sent.load(Ordering::Relaxed),
                 samples_received: shared.received.load(Ordering::Relaxed),
                 samples_lost: shared.lost.load(Ordering::Relaxed),
+                frames_rejected: shared.rejected.load(Ordering::Relaxed),
             },
             tracking: TrackingStatus {
                 position_rms_error_m: (self.window_err_sq / self.window_n.max(1) as f64).sqrt(),

@@ -337,6 +337,9 @@ impl Link for ServingLink {
     fn try_recv_command(&mut self) -> Result<Option<Frame>, LinkError> {
         self.link.try_recv_command()
     }
+    fn frames_refused(&self) -> u64 {
+        self.link.frames_refused()
+    }
 }
 
 /// Runs this process as the `role` station.

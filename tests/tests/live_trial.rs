@@ -10,7 +10,10 @@ use std::sync::Mutex;
 use std::time::Duration;
 
 use protocol::status::StationStatus;
-use recording::read::{Recording, read_recording};
+use recording::read::read_recording;
+use telehaptic_tests::checks::{
+    FORCE_LIMIT_N, NO_JUMP_M_S, holds, peak_speed_m_s, peak_tip_force_n, states_after, transitions,
+};
 use telehaptic_tests::{
     StationPair, monotonic_ns, python_dir, python_read_recording, recordings, summary,
 };
@@ -25,41 +28,6 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
 
 fn wait(child: Child) -> Output {
     child.wait_with_output().expect("station output")
-}
-
-fn number(o: &recording::read::JsonObject, key: &str) -> Option<f64> {
-    o.get(key).and_then(serde_json::Value::as_f64)
-}
-
-/// The simulated slave's fastest true motion between consecutive periods (m/s), over the time
-/// that actually passed between them: a period the machine stalled for 4.5 ms carries 45
-/// periods' worth of motion, which is not a jump.
-fn peak_speed_m_s(r: &Recording) -> f64 {
-    r.periods
-        .windows(2)
-        .filter_map(|w| {
-            let dq = number(&w[1], "true_position_m")? - number(&w[0], "true_position_m")?;
-            let dt_s = (number(&w[1], "time_ns")? - number(&w[0], "time_ns")?) * 1e-9;
-            (dt_s > 0.0).then(|| dq.abs() / dt_s)
-        })
-        .fold(0.0, f64::max)
-}
-
-/// What the slave never exceeds: 10 µm in one 0.1 ms period. The virtual operator's motion
-/// peaks near 3 mm/s and the slowest alignment here moved at 7 mm/s.
-const NO_JUMP_M_S: f64 = 0.1;
-
-/// A station's recorded safety transitions as `(to, reason)`.
-fn transitions(r: &Recording) -> Vec<(String, Option<String>)> {
-    r.events
-        .iter()
-        .map(|e| {
-            (
-                e["to"].as_str().unwrap_or_default().to_owned(),
-                e["reason"].as_str().map(str::to_owned),
-            )
-        })
-        .collect()
 }
 
 #[test]
@@ -165,9 +133,10 @@ fn a_slave_refuses_a_master_running_another_law_and_both_say_why() {
 }
 
 #[test]
-#[ignore = "fails on the 2-core VM: under a 10 kHz pair the recorder writes slower than the \
-            loop (3 s of periods took 9.5 s to reach the file), so a kill loses seconds \
-            (measured 1.3-7.2 s over 5 runs, limit 0.15 s); run with `--ignored`"]
+#[ignore = "fails on the 2-core VM: with both stations impairing in-process (`--impair`) the \
+            recorder falls behind the loop, so a kill loses seconds (0.3-5.3 s over 4 runs, \
+            limit 0.15 s); through the relay instead, fault drill (b) loses 12-40 ms; run with \
+            `--ignored`"]
 fn a_killed_master_leaves_a_readable_recording_and_a_restarted_one_rejoins_without_a_jump() {
     let _serial = serial();
     let pair = StationPair::new("live-rejoin");
@@ -260,55 +229,35 @@ fn cutting_the_link_holds_the_slave_within_the_watchdog_and_reconnecting_resumes
     let r = read_recording(&recordings(&pair.dir, "slave")[0]).unwrap();
     // Every entry into SafeHold (the outage's, and any stall of the loaded machine's) comes
     // within the watchdog plus one period of the last arrival.
-    let entries: Vec<usize> = (1..r.periods.len())
-        .filter(|&i| {
-            r.periods[i]["state"] == "safe_hold" && r.periods[i - 1]["state"] != "safe_hold"
-        })
-        .collect();
-    assert!(!entries.is_empty(), "no SafeHold: {s}");
-    for &i in &entries {
-        let p = &r.periods[i];
-        assert_eq!(p["reason"], "watchdog_expired");
-        let age_s = number(p, "remote_age_s").unwrap();
-        let late_s = number(p, "lateness_ns").unwrap() * 1e-9;
-        assert!(
-            age_s > 0.020 && age_s <= 0.020 + 1e-4 + late_s + 1e-6,
-            "SafeHold {:.3} ms after the last arrival (watchdog 20 ms + 1 period, that period {:.3} ms late)",
-            age_s * 1e3,
-            late_s * 1e3
-        );
-    }
-    let peak_n = r
-        .periods
-        .iter()
-        .filter_map(|p| number(p, "contact_force_n"))
-        .fold(0.0, |m: f64, f| m.max(f.abs()));
-    assert!(peak_n <= 1.5, "tip force {peak_n} N over the 1.5 N limit");
+    let held = holds("slave", &r);
+    assert!(!held.is_empty(), "no SafeHold: {s}");
+    let peak_n = peak_tip_force_n(&r);
+    assert!(
+        peak_n <= FORCE_LIMIT_N,
+        "tip force {peak_n} N over the {FORCE_LIMIT_N} N limit"
+    );
     // The outage is the longest hold that ended (300 ms; the last one, after the master
     // finished, does not); after it the slave re-aligns and engages.
-    let held_periods = |&i: &usize| {
-        r.periods[i..]
-            .iter()
-            .take_while(|p| p["state"] == "safe_hold")
-            .count()
-    };
-    let outage = *entries
+    let outage = held
         .iter()
-        .filter(|&&i| i + held_periods(&i) < r.periods.len())
-        .max_by_key(|i| held_periods(i))
-        .unwrap();
+        .filter(|h| h.ended)
+        .max_by_key(|h| h.periods)
+        .expect("a hold that ended");
     assert!(
-        held_periods(&outage) > 2_000,
+        outage.periods > 2_000,
         "the 300 ms outage: {} periods",
-        held_periods(&outage)
+        outage.periods
     );
-    let after: Vec<&str> = r.periods[outage..]
-        .iter()
-        .map(|p| p["state"].as_str().unwrap())
-        .skip_while(|s| *s == "safe_hold")
-        .collect();
-    assert_eq!(after.first(), Some(&"aligning"));
-    assert!(after.contains(&"engaged"), "engaged again after the outage");
+    let after = states_after(&r, outage.first);
+    assert_eq!(
+        after.get(1).map(String::as_str),
+        Some("aligning"),
+        "{after:?}"
+    );
+    assert!(
+        after.iter().any(|s| s == "engaged"),
+        "engaged again after the outage: {after:?}"
+    );
     let speed = peak_speed_m_s(&r);
     assert!(
         speed < NO_JUMP_M_S,

@@ -3,85 +3,14 @@
 //! `deploy/netem/profiles/` against what that profile predicts for their path (Zenoh over TCP,
 //! a reliable stream), and the relay's own release error. Needs root; skipped elsewhere.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
-
 use protocol::impair::{ImpairmentProfile, Loss};
-use telehaptic_tests::{Running, StationPair, netns_unavailable, summary, workspace_binary};
+use telehaptic_tests::netem::{Netem, repo};
+use telehaptic_tests::{Running, StationPair, netns_unavailable, summary};
 
 /// The profiles run, by file name; N0 (no impairment) first, as the path's own round trip.
 const PROFILES: &[&str] = &[
     "N0", "C10", "C25", "C50", "C100", "C200", "J20", "L1", "L5", "B-GE", "5G-Z",
 ];
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_owned()
-}
-
-/// `deploy/netem/up.sh` on creation, `down.sh` when dropped (also after a panic).
-struct Netem {
-    prefix: String,
-    state: PathBuf,
-}
-
-impl Netem {
-    fn up(prefix: &str, relay: &Path, profile: &Path, ports: &str, relay_opts: &[&str]) -> Self {
-        let state = PathBuf::from(format!("/run/telehaptic-netem-{prefix}"));
-        let net = Self {
-            prefix: prefix.to_owned(),
-            state,
-        };
-        let out = Command::new("bash")
-            .arg(repo().join("deploy/netem/up.sh"))
-            .arg("--profile")
-            .arg(profile)
-            .args(["--ports", ports, "--mode", "relay", "--relay"])
-            .arg(relay)
-            .args(relay_opts)
-            .env("TH_PREFIX", prefix)
-            .output()
-            .expect("bash");
-        assert!(
-            out.status.success(),
-            "up.sh failed: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        net
-    }
-
-    fn ns(&self, which: &str) -> String {
-        format!("{}-{which}", self.prefix)
-    }
-
-    fn ctl(&self, relay: &Path, args: &[&str]) -> String {
-        let out = Command::new(relay)
-            .arg("ctl")
-            .arg("--socket")
-            .arg(self.state.join("relay.sock"))
-            .args(args)
-            .output()
-            .expect("telehaptic-relay ctl");
-        assert!(
-            out.status.success(),
-            "ctl {args:?}: {}{}",
-            String::from_utf8_lossy(&out.stdout),
-            String::from_utf8_lossy(&out.stderr)
-        );
-        String::from_utf8_lossy(&out.stdout).trim().to_owned()
-    }
-}
-
-impl Drop for Netem {
-    fn drop(&mut self) {
-        let _ = Command::new("bash")
-            .arg(repo().join("deploy/netem/down.sh"))
-            .env("TH_PREFIX", &self.prefix)
-            .status();
-    }
-}
 
 #[test]
 fn station_round_trips_through_the_relay_match_each_profile() {
@@ -89,7 +18,6 @@ fn station_round_trips_through_the_relay_match_each_profile() {
         eprintln!("SKIPPED: {why}");
         return;
     }
-    let relay = workspace_binary("telehaptic-relay", "telehaptic-relay");
     let profiles = repo().join("deploy/netem/profiles");
     let opts: Vec<String> = std::env::var("TELEHAPTIC_RELAY_OPTS")
         .unwrap_or_default()
@@ -97,13 +25,12 @@ fn station_round_trips_through_the_relay_match_each_profile() {
         .map(str::to_owned)
         .collect();
     let opts: Vec<&str> = opts.iter().map(String::as_str).collect();
-    let net = Netem::up("thp", &relay, &profiles.join("C10.toml"), "7447", &opts);
+    let net = Netem::up("thp", &profiles.join("C10.toml"), "7447", &opts);
     let mut rows = Vec::new();
     for name in PROFILES {
         let file = profiles.join(format!("{name}.toml"));
         assert!(
-            net.ctl(&relay, &["load", file.to_str().unwrap()])
-                .starts_with("ok"),
+            net.ctl(&["load", file.to_str().unwrap()]).starts_with("ok"),
             "{name}"
         );
         let pair = StationPair::in_namespaces(
@@ -137,7 +64,7 @@ fn station_round_trips_through_the_relay_match_each_profile() {
         let rtt = |v: &serde_json::Value| v["rtt_p50_us"].as_f64().map(|us| us / 1e3);
         rows.push((name, expected_ms, rtt(&m), rtt(&s)));
     }
-    let stats: serde_json::Value = serde_json::from_str(&net.ctl(&relay, &["stats"])).unwrap();
+    let stats: serde_json::Value = serde_json::from_str(&net.ctl(&["stats"])).unwrap();
     eprintln!("| profile | expected RTT (ms) | master RTT p50 (ms) | slave RTT p50 (ms) |");
     eprintln!("|---|---|---|---|");
     for (name, (low, high), m, s) in &rows {

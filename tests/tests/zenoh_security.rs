@@ -16,21 +16,22 @@ use std::time::{Duration, Instant};
 
 use protocol::message::Role;
 use protocol::zenoh_link::{ZenohConfig, ZenohLink, ZenohTls};
-use telehaptic_tests::{Running, StationPair, free_port, summary, workspace_binary};
+use telehaptic_tests::{Running, StationPair, free_port, site_router, summary};
 use zenoh::Wait;
 
-/// The control rate of the two-site trial.
+/// The control rate of the two-site trial: the thesis's 10 kHz.
 ///
-/// Measured on this 2-core machine: through one router over plain TCP, 2 kHz stations
-/// exchanged 7 517 of 7 598 samples (RTT p50 1.6 ms) and 10 kHz ones 5 277 of 39 981 (RTT
-/// p50 487 ms, the cores saturated). Over TLS a multi-threaded router crashed within seconds
-/// (Zenoh's TLS link races, see `router/`); on one thread it survives but passes only about 30 %
-/// of a 2 kHz pair's samples through two routers (RTT p50 11 ms). Until that is better the
-/// test holds the two-site path to what does work: the handshake pairs the stations through
-/// both routers over mutual TLS with the access control on, the routers stay up, and
-/// web-status's identity sees both stations' status and presence. The delivered fraction is
-/// printed.
-const TWO_SITE_RATE_HZ: f64 = 2000.0;
+/// Measured on this 2-core machine while samples were *express* (each its own batch): over TLS
+/// one router passed only about 30 % of a 2 kHz pair's samples through two routers (RTT p50
+/// 11 ms), and over plain TCP 10 kHz stations exchanged 5 277 of 39 981 (RTT p50 487 ms).
+/// With samples batched under back-pressure (`protocol::zenoh_link`, module docs) the slave
+/// received 37 849 of the master's 39 934 samples at 10 kHz over mutual TLS through both
+/// routers (94.8 %, RTT p50 5.0 ms), and at 2 kHz 7 992 of 7 992 (RTT p50 1.5 ms).
+const TWO_SITE_RATE_HZ: f64 = 10_000.0;
+
+/// The least fraction of the master's samples the slave must receive through both routers
+/// (the master runs inside the slave's run, so all of them were sent to a live slave).
+const TWO_SITE_DELIVERED: f64 = 0.8;
 
 /// The routers and stations of one test at a time (two cores).
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -82,8 +83,9 @@ impl Lab {
         gen_certs(&certs, "Telehaptic lab CA");
         gen_certs(&rogue, "Somebody else's CA");
         let (port_a, port_b) = (free_port(), free_port());
-        let router_a = router(&certs, "router-a", port_a, None);
-        let router_b = router(&certs, "router-b", port_b, Some(port_a));
+        let listen = |p: u16| format!("tls/127.0.0.1:{p}");
+        let router_a = site_router(&certs, "router-a", &listen(port_a), &[], None);
+        let router_b = site_router(&certs, "router-b", &listen(port_b), &[listen(port_a)], None);
         Self {
             dir,
             certs,
@@ -122,51 +124,6 @@ impl Drop for Lab {
             let _ = std::fs::remove_dir_all(&self.dir);
         }
     }
-}
-
-/// `deploy/zenoh/router.json5` as site `name` on `127.0.0.1:port`, connecting to the router
-/// on `connect`; returns once it says it is up.
-fn router(certs: &Path, name: &str, port: u16, connect: Option<u16>) -> Running {
-    let path = |f: &str| format!("{:?}", certs.join(f).display().to_string());
-    let (pem, key) = (path(&format!("{name}.pem")), path(&format!("{name}.key")));
-    let connect: Vec<String> = connect
-        .map(|p| format!("tls/127.0.0.1:{p}"))
-        .into_iter()
-        .collect();
-    let mut running = Running::spawn(
-        Command::new(workspace_binary("telehaptic-router", "telehaptic-router"))
-            .arg("--config")
-            .arg(deploy("zenoh/router.json5"))
-            .args([
-                "--cfg",
-                &format!("listen/endpoints:[\"tls/127.0.0.1:{port}\"]"),
-            ])
-            .args(["--cfg", &format!("connect/endpoints:{connect:?}")])
-            .args([
-                "--cfg",
-                &format!("transport/link/tls/root_ca_certificate:{}", path("ca.pem")),
-            ])
-            .args([
-                "--cfg",
-                &format!("transport/link/tls/listen_certificate:{pem}"),
-            ])
-            .args([
-                "--cfg",
-                &format!("transport/link/tls/listen_private_key:{key}"),
-            ])
-            .args([
-                "--cfg",
-                &format!("transport/link/tls/connect_certificate:{pem}"),
-            ])
-            .args([
-                "--cfg",
-                &format!("transport/link/tls/connect_private_key:{key}"),
-            ])
-            .stdout(std::process::Stdio::piped()),
-    );
-    let up: serde_json::Value = serde_json::from_str(&running.first_stdout_line()).unwrap();
-    assert!(up["zid"].is_string(), "{up}");
-    running
 }
 
 /// Receives from `sub` until `done` holds for what came, or `timeout`.
@@ -245,6 +202,12 @@ fn stations_pair_across_two_sites_through_routers_over_mutual_tls() {
             peer["samples_sent"].as_u64().unwrap(),
         );
         assert!(got > 0, "{name}: no sample crossed the routers: {v}");
+        if name == "slave" {
+            assert!(
+                got as f64 >= TWO_SITE_DELIVERED * sent as f64,
+                "the slave received {got} of the master's {sent} samples through the routers"
+            );
+        }
         eprintln!(
             "{name}: {got} of the peer's {sent} samples ({:.1} %), RTT p50 {:.2} ms",
             100.0 * got as f64 / sent.max(1) as f64,

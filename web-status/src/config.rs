@@ -58,6 +58,7 @@ impl AuthConfig {
     /// # Errors
     /// An unreadable file, or a token shorter than [`MIN_TOKEN_CHARS`].
     pub fn token(&self, env: Option<String>) -> Result<Option<String>, ConfigError> {
+        let from_env = env.is_some();
         let token = match (env, &self.token_file) {
             (Some(t), _) => t.trim().to_owned(),
             (None, Some(path)) => std::fs::read_to_string(path)
@@ -71,7 +72,11 @@ impl AuthConfig {
         };
         if token.chars().count() < MIN_TOKEN_CHARS {
             return Err(ConfigError::Invalid {
-                field: "auth.token_file",
+                field: if from_env {
+                    TOKEN_ENV
+                } else {
+                    "auth.token_file"
+                },
                 reason: format!("the token must be at least {MIN_TOKEN_CHARS} characters"),
             });
         }

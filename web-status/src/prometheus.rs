@@ -165,6 +165,12 @@ const STATION_FAMILIES: &[(&str, &str, &str, StationValue)] = &[
         |s| s.status.as_ref().map(|st| st.link.samples_lost as f64),
     ),
     (
+        "telehaptic_link_frames_rejected_total",
+        "counter",
+        "Frames refused: undecodable or oversized, on any of the station's keys.",
+        |s| s.status.as_ref().map(|st| st.link.frames_rejected as f64),
+    ),
+    (
         "telehaptic_tracking_position_rms_error_meters",
         "gauge",
         "RMS of q_m − α q_s as the station saw it over the last status interval.",

@@ -149,6 +149,8 @@ pub struct LiveStation {
     pub rtt_us: Option<f64>,
     /// See `rate_hz`.
     pub samples_lost: Option<u64>,
+    /// Frames the station refused (garbage, oversized, another pair's).
+    pub frames_rejected: Option<u64>,
     /// The recent trace, oldest first.
     pub trace: Vec<TracePoint>,
 }
@@ -332,6 +334,7 @@ impl Registry {
                     lateness_p99_us: s.map(|s| s.timing.lateness_p99_us),
                     rtt_us: s.and_then(|s| s.link.rtt_us),
                     samples_lost: s.map(|s| s.link.samples_lost),
+                    frames_rejected: s.map(|s| s.link.frames_rejected),
                     trace: e.trace.iter().copied().collect(),
                 }
             })

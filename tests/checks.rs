@@ -1,0 +1,129 @@
+//! What every trial with a fault in it must show in a station's recording (DESIGN §8): every
+//! SafeHold entered within the watchdog of the last arrival, the tip force under its limit, no
+//! jump, and the states that follow a hold.
+
+use recording::read::{JsonObject, Recording};
+
+/// The stations' default watchdog (s): `[safety] watchdog_s`.
+pub const WATCHDOG_S: f64 = 0.020;
+/// The stations' default tip-force limit (N), the thesis's bleeding threshold.
+pub const FORCE_LIMIT_N: f64 = 1.5;
+/// What the slave never exceeds: 10 µm in one 0.1 ms period. The virtual operator's motion
+/// peaks near 3 mm/s and the slowest alignment here moved at 7 mm/s.
+pub const NO_JUMP_M_S: f64 = 0.1;
+
+/// A numeric field of a record.
+#[must_use]
+pub fn number(o: &JsonObject, key: &str) -> Option<f64> {
+    o.get(key).and_then(serde_json::Value::as_f64)
+}
+
+/// The simulated device's fastest true motion between consecutive periods (m/s), over the time
+/// that actually passed between them: a period the machine stalled for 4.5 ms carries 45
+/// periods' worth of motion, which is not a jump.
+#[must_use]
+pub fn peak_speed_m_s(r: &Recording) -> f64 {
+    r.periods
+        .windows(2)
+        .filter_map(|w| {
+            let dq = number(&w[1], "true_position_m")? - number(&w[0], "true_position_m")?;
+            let dt_s = (number(&w[1], "time_ns")? - number(&w[0], "time_ns")?) * 1e-9;
+            (dt_s > 0.0).then(|| dq.abs() / dt_s)
+        })
+        .fold(0.0, f64::max)
+}
+
+/// The largest simulated tip (contact) force in the recording (N).
+#[must_use]
+pub fn peak_tip_force_n(r: &Recording) -> f64 {
+    r.periods
+        .iter()
+        .filter_map(|p| number(p, "contact_force_n"))
+        .fold(0.0, |m: f64, f| m.max(f.abs()))
+}
+
+/// A station's recorded safety transitions as `(to, reason)`.
+#[must_use]
+pub fn transitions(r: &Recording) -> Vec<(String, Option<String>)> {
+    r.events
+        .iter()
+        .map(|e| {
+            (
+                e["to"].as_str().unwrap_or_default().to_owned(),
+                e["reason"].as_str().map(str::to_owned),
+            )
+        })
+        .collect()
+}
+
+/// One stretch of SafeHold in a recording.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hold {
+    /// Index of its first period.
+    pub first: usize,
+    /// Periods it lasted.
+    pub periods: usize,
+    /// `time_ns` of its first period.
+    pub start_ns: u64,
+    /// How long it lasted (s), by the clock.
+    pub duration_s: f64,
+    /// Whether the recording goes on after it (it ended before the station did).
+    pub ended: bool,
+}
+
+/// Every SafeHold in `r`, after checking that each was entered for the watchdog within
+/// [`WATCHDOG_S`] plus one period of the last arrival (plus how late that period started: a
+/// loaded machine starts some periods late, and the check runs at the period).
+///
+/// # Panics
+/// If a hold has another reason or came late.
+#[must_use]
+pub fn holds(who: &str, r: &Recording) -> Vec<Hold> {
+    let mut out = Vec::new();
+    let p = &r.periods;
+    let mut i = 1;
+    while i < p.len() {
+        if p[i]["state"] == "safe_hold" && p[i - 1]["state"] != "safe_hold" {
+            assert_eq!(p[i]["reason"], "watchdog_expired", "{who}: {:?}", p[i]);
+            let age_s = number(&p[i], "remote_age_s").unwrap_or(f64::NAN);
+            let late_s = number(&p[i], "lateness_ns").unwrap_or(0.0) * 1e-9;
+            assert!(
+                age_s > WATCHDOG_S && age_s <= WATCHDOG_S + 1e-4 + late_s + 1e-6,
+                "{who}: SafeHold {:.3} ms after the last arrival (watchdog {:.0} ms + 1 period, \
+                 that period {:.3} ms late)",
+                age_s * 1e3,
+                WATCHDOG_S * 1e3,
+                late_s * 1e3
+            );
+            let n = p[i..]
+                .iter()
+                .take_while(|q| q["state"] == "safe_hold")
+                .count();
+            let t = |k: usize| number(&p[k], "time_ns").unwrap_or(0.0);
+            out.push(Hold {
+                first: i,
+                periods: n,
+                start_ns: t(i) as u64,
+                duration_s: (t(i + n - 1) - t(i)) * 1e-9,
+                ended: i + n < p.len(),
+            });
+            i += n;
+        } else {
+            i += 1;
+        }
+    }
+    out
+}
+
+/// The states after the hold at `first`, in order and without repeats.
+#[must_use]
+pub fn states_after(r: &Recording, first: usize) -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
+    for p in &r.periods[first..] {
+        let s = p["state"].as_str().unwrap_or_default();
+        if out.last().map(String::as_str) != Some(s) {
+            out.push(s.to_owned());
+        }
+    }
+    out
+}
