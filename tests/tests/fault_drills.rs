@@ -571,8 +571,19 @@ fn drill_b_a_killed_slave_holds_the_master_and_a_restarted_one_resumes() {
     assert!(!killed.finished, "killed: no footer");
     check_contiguous("killed slave", killed);
     check_safe("killed slave", killed);
-    let last_ns = number(killed.periods.last().unwrap(), "time_ns").unwrap() as u64;
+    let last = killed.periods.last().unwrap();
+    let last_ns = number(last, "time_ns").unwrap() as u64;
     let unflushed_ms = fault_ns.saturating_sub(last_ns) as f64 / 1e6;
+    // Counted: a slave sends one sample per period, numbered by its period, so the newest
+    // sample the master had from it before the kill names a period it certainly produced.
+    let last_in_file = number(last, "period").unwrap() as u64;
+    let newest_seen = m
+        .periods
+        .iter()
+        .take_while(|p| number(p, "time_ns").is_some_and(|t| (t as u64) < fault_ns))
+        .filter_map(|p| number(p, "remote_seq"))
+        .fold(0.0, f64::max) as u64;
+    let missing = newest_seen.saturating_sub(last_in_file);
     let new = &slaves[1].1;
     Finished::check_complete("restarted slave", &done.slave, new);
     let web = done.check_web_status(fault_ns);
@@ -583,13 +594,17 @@ fn drill_b_a_killed_slave_holds_the_master_and_a_restarted_one_resumes() {
         recovered_s,
         web,
         &format!(
-            "killed slave's file: {} periods, last {unflushed_ms:.0} ms before the kill",
+            "killed slave's file: {} periods, the last {unflushed_ms:.0} ms before the kill; \
+             {missing} periods the master had received from it are not in it",
             killed.periods.len()
         ),
     );
+    // What the writer promises a killed station: everything up to the last flush, at most
+    // every 100 ms (`recording::writer::FLUSH_INTERVAL`), plus one flush's slack.
     assert!(
-        unflushed_ms <= 1_000.0,
-        "the killed slave's recording ends {unflushed_ms:.0} ms before the kill"
+        missing <= 2_000 && unflushed_ms <= 200.0,
+        "the killed slave's recording ends {unflushed_ms:.0} ms before the kill, {missing} \
+         periods short of what the master received"
     );
 }
 
