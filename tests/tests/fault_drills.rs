@@ -3,9 +3,9 @@
 //! (`deploy/zenoh/gen-certs.sh`), the path through `telehaptic-relay` at C10 (10 ms each way),
 //! and web-status watching from the master's site. Each test injects one fault mid-trial:
 //!
-//! - (a) the slave site's router is killed and started again (this drill only: the stations
-//!   are clients of `telehaptic-router` in the slave's namespace, with its access control on,
-//!   the master reaching it across the relay);
+//! - (a) the slave site's router is killed and started again (this drill only: a
+//!   `telehaptic-router` per site with its access control on, each station a client of its
+//!   own, the routers joined across the relay);
 //! - (b) the slave is killed with SIGKILL and started again;
 //! - (c) the link is black-holed for 500 ms;
 //! - (d) the delay goes from 10 to 150 ms;
@@ -140,16 +140,20 @@ impl WebWatch {
     }
 }
 
-/// Where the slave site's router listens, in the slave's namespace (drill a).
-const ROUTER_LISTEN: &str = "tls/10.77.2.2:7447";
+/// Where the master site's router listens, in the master's namespace (drill a).
+const ROUTER_A_LISTEN: &str = "tls/10.77.1.2:7447";
+/// Where the slave site's router listens, in the slave's namespace; router A reaches it
+/// across the relay.
+const ROUTER_B_LISTEN: &str = "tls/10.77.2.2:7447";
 
 /// How the stations reach each other.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Topology {
     /// Peers: the master connects to the slave (across the relay).
     Peers,
-    /// Clients of the slave site's router, the master's across the relay.
-    SiteRouter,
+    /// A router per site (`deploy/zenoh/router.json5`, access control on), each station a
+    /// client of its own, the routers joined across the relay.
+    SiteRouters,
 }
 
 /// A lab's certificates for the namespaces' addresses.
@@ -159,6 +163,7 @@ fn certificates(dir: &Path) -> PathBuf {
         .arg(repo().join("deploy/zenoh/gen-certs.sh"))
         .arg(&certs)
         .args(["--san", "slave=IP:10.77.2.2,IP:10.77.1.1"])
+        .args(["--san", "router-a=IP:10.77.1.2"])
         .args(["--san", "router-b=IP:10.77.2.2,IP:10.77.1.1"])
         .args(["--san", "master=IP:10.77.1.2"])
         .output()
@@ -210,11 +215,11 @@ fn wait_for_log(path: &Path, what: &str) {
 }
 
 /// The slave site's router (router-b) in the slave's namespace.
-fn start_router(certs: &Path, net: &Netem) -> Running {
+fn start_router_b(certs: &Path, net: &Netem) -> Running {
     site_router(
         certs,
         "router-b",
-        ROUTER_LISTEN,
+        ROUTER_B_LISTEN,
         &[],
         Some(&net.ns("slave")),
     )
@@ -241,7 +246,10 @@ struct Drill {
     certs: PathBuf,
     master: Option<Running>,
     slave: Option<Running>,
+    /// The slave site's router (drill a kills it).
     router: Option<Running>,
+    /// The master site's router.
+    _routers: Vec<Running>,
     _web: Running,
     watch: Option<WebWatch>,
     _serial: MutexGuard<'static, ()>,
@@ -269,6 +277,7 @@ impl Drill {
             std::env::temp_dir().join(format!("telehaptic-{tag}-certs-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         let certs = certificates(&dir);
+        let mut routers = Vec::new();
         let (master_zenoh, slave_zenoh, web_connect, router) = match topology {
             Topology::Peers => (
                 tls_section(&certs, "master", Some(MASTER_LISTEN), &[SLAVE_VIA_RELAY]),
@@ -276,12 +285,23 @@ impl Drill {
                 vec![MASTER_LISTEN, SLAVE_VIA_RELAY],
                 None,
             ),
-            Topology::SiteRouter => (
-                tls_section(&certs, "master", None, &[SLAVE_VIA_RELAY]),
-                tls_section(&certs, "slave", None, &[ROUTER_LISTEN]),
-                vec![SLAVE_VIA_RELAY],
-                Some(start_router(&certs, &net)),
-            ),
+            Topology::SiteRouters => {
+                let b = start_router_b(&certs, &net);
+                let a = site_router(
+                    &certs,
+                    "router-a",
+                    ROUTER_A_LISTEN,
+                    &[SLAVE_VIA_RELAY.to_owned()],
+                    Some(&net.ns("master")),
+                );
+                routers.push(a);
+                (
+                    tls_section(&certs, "master", None, &[ROUTER_A_LISTEN]),
+                    tls_section(&certs, "slave", None, &[ROUTER_B_LISTEN]),
+                    vec![ROUTER_A_LISTEN],
+                    Some(b),
+                )
+            }
         };
         let pair = StationPair::with_zenoh(&tag, &master_zenoh, &slave_zenoh)
             .inside((&net.ns("master"), &net.ns("slave")));
@@ -323,6 +343,7 @@ impl Drill {
             master: Some(master),
             slave: Some(slave),
             router,
+            _routers: routers,
             _web: web,
             watch: Some(watch),
             _serial: serial,
@@ -532,14 +553,14 @@ fn check_safe(who: &str, r: &Recording) -> Vec<Hold> {
 fn drill_a_killing_and_restarting_the_site_router_holds_both_and_the_trial_resumes() {
     network_drill(
         "a-router-restart",
-        Topology::SiteRouter,
+        Topology::SiteRouters,
         "kill -9 the slave site's router, restart after 0.5 s",
         |d| {
             let router = d.router.take().expect("the site router");
             router.signal(nix::sys::signal::Signal::SIGKILL);
             let _ = router.wait();
             std::thread::sleep(Duration::from_millis(500));
-            d.router = Some(start_router(&d.certs, &d.net));
+            d.router = Some(start_router_b(&d.certs, &d.net));
         },
         0.5,
     );
