@@ -252,7 +252,17 @@ struct Drill {
     _routers: Vec<Running>,
     _web: Running,
     watch: Option<WebWatch>,
+    /// The certificates' directory, removed with the drill unless it failed.
+    certs_dir: PathBuf,
     _serial: MutexGuard<'static, ()>,
+}
+
+impl Drop for Drill {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.certs_dir);
+        }
+    }
 }
 
 impl Drill {
@@ -315,8 +325,8 @@ impl Drill {
         )
         .unwrap();
         // The stations first, each listening before anything connects to it, then web-status:
-        // started first, it reached the slave only through the master's session (Zenoh's
-        // peers broker for each other) and then heard little from it.
+        // started before them, it once heard no status from the slave for 60 s (not
+        // understood yet; perhaps it reached the slave only through the master's session).
         let slave = spawn_station(&pair, "slave", 1);
         let master = spawn_station(&pair, "master", 1);
         for role in ["slave", "master"] {
@@ -346,6 +356,7 @@ impl Drill {
             _routers: routers,
             _web: web,
             watch: Some(watch),
+            certs_dir: dir,
             _serial: serial,
         };
         drill
