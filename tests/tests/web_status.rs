@@ -32,14 +32,16 @@ fn python_script(name: &str) -> std::path::PathBuf {
 
 #[test]
 fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
-    // Ordinary scheduling for the stations' threads: two 10 kHz stations under SCHED_FIFO take
-    // most of this 2-core machine, and web-status and Chromium, below them, were starved (the
-    // page showed both stations stale for a minute in CI). Under ordinary scheduling the
-    // browser gets its share and the stations miss more deadlines (13–15 % beside a busy
-    // loop here) but stay engaged. Running slower is not a way out: at 2 and 5 kHz the slave's
-    // force estimate spiked and faulted (the observers are tuned for 10 kHz).
+    // The control threads under SCHED_FIFO, the stations' I/O (link and Zenoh) under ordinary
+    // scheduling. With every station thread under FIFO, web-status and Chromium below them
+    // were starved (the page showed both stations stale for a minute in CI; with batched
+    // samples the test still took 293 s against 30–46 s). With none under FIFO, a control
+    // loop that started late drove its simulated device with the last current for that long,
+    // and in CI the master faulted on its velocity limit. Running slower is not a way out: at
+    // 2 and 5 kHz the slave's force estimate spiked and faulted (the observers are tuned for
+    // 10 kHz).
     let pair = StationPair::new("web").with_realtime(&format!(
-        "rate_hz = {WEB_TEST_RATE_HZ:?}\nfifo_priority = 0\nio_fifo_priority = 0"
+        "rate_hz = {WEB_TEST_RATE_HZ:?}\nio_fifo_priority = 0"
     ));
     let http_port = free_port();
     let config = pair.dir.join("web-status.toml");
