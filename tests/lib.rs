@@ -458,6 +458,24 @@ impl Drop for Running {
     }
 }
 
+/// Runs `deploy/zenoh/gen-certs.sh out args…` (a lab CA and every certificate into `out`).
+///
+/// # Panics
+/// If bash or openssl is missing, or the script fails (its error is in the message).
+pub fn gen_certs(out: &std::path::Path, args: &[&str]) {
+    let made = Command::new("bash")
+        .arg(netem::repo().join("deploy/zenoh/gen-certs.sh"))
+        .arg(out)
+        .args(args)
+        .output()
+        .expect("bash and openssl");
+    assert!(
+        made.status.success(),
+        "gen-certs.sh: {}",
+        String::from_utf8_lossy(&made.stderr)
+    );
+}
+
 /// `deploy/zenoh/router.json5` as the site router `name` (its certificate in `certs`, from
 /// `deploy/zenoh/gen-certs.sh`), listening on `listen` (`tls/127.0.0.1:7447`) and connecting
 /// to the routers at `connect`, inside network namespace `netns` if given; returns once it

@@ -32,8 +32,8 @@ use telehaptic_tests::checks::{
 };
 use telehaptic_tests::netem::{Netem, http_get, in_netns, repo};
 use telehaptic_tests::{
-    Running, StationPair, monotonic_ns, netns_unavailable, python_dir, recordings, site_router,
-    summary, workspace_binary,
+    Running, StationPair, gen_certs, monotonic_ns, netns_unavailable, python_dir, recordings,
+    site_router, summary, workspace_binary,
 };
 
 /// The slave's Zenoh endpoint, in its namespace.
@@ -159,18 +159,16 @@ enum Topology {
 /// A lab's certificates for the namespaces' addresses.
 fn certificates(dir: &Path) -> PathBuf {
     let certs = dir.join("certs");
-    let made = Command::new("bash")
-        .arg(repo().join("deploy/zenoh/gen-certs.sh"))
-        .arg(&certs)
-        .args(["--san", "slave=IP:10.77.2.2,IP:10.77.1.1"])
-        .args(["--san", "router-b=IP:10.77.2.2,IP:10.77.1.1"])
-        .args(["--san", "master=IP:10.77.1.2"])
-        .output()
-        .expect("bash and openssl");
-    assert!(
-        made.status.success(),
-        "gen-certs.sh: {}",
-        String::from_utf8_lossy(&made.stderr)
+    gen_certs(
+        &certs,
+        &[
+            "--san",
+            "slave=IP:10.77.2.2,IP:10.77.1.1",
+            "--san",
+            "router-b=IP:10.77.2.2,IP:10.77.1.1",
+            "--san",
+            "master=IP:10.77.1.2",
+        ],
     );
     certs
 }

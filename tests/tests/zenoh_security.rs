@@ -10,13 +10,12 @@
 //!   while their own keys go through.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use protocol::message::Role;
 use protocol::zenoh_link::{ZenohConfig, ZenohLink, ZenohTls};
-use telehaptic_tests::{Running, StationPair, free_port, site_router, summary};
+use telehaptic_tests::{Running, StationPair, free_port, gen_certs, site_router, summary};
 use zenoh::Wait;
 
 /// The control rate of the two-site trial: the thesis's 10 kHz.
@@ -43,11 +42,7 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
 }
 
 fn deploy(path: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("the workspace root")
-        .join("deploy")
-        .join(path)
+    telehaptic_tests::netem::repo().join("deploy").join(path)
 }
 
 /// A lab: certificates from the lab CA (and a rogue CA's), two site routers on loopback.
@@ -60,28 +55,14 @@ struct Lab {
     routers: Vec<Running>,
 }
 
-fn gen_certs(out: &Path, ca_name: &str) {
-    let made = Command::new("bash")
-        .arg(deploy("zenoh/gen-certs.sh"))
-        .arg(out)
-        .args(["--ca-name", ca_name])
-        .output()
-        .expect("bash and openssl");
-    assert!(
-        made.status.success(),
-        "gen-certs.sh: {}",
-        String::from_utf8_lossy(&made.stderr)
-    );
-}
-
 impl Lab {
     fn new(tag: &str) -> Self {
         let dir = std::env::temp_dir().join(format!("telehaptic-{tag}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let (certs, rogue) = (dir.join("certs"), dir.join("rogue"));
-        gen_certs(&certs, "Telehaptic lab CA");
-        gen_certs(&rogue, "Somebody else's CA");
+        gen_certs(&certs, &["--ca-name", "Telehaptic lab CA"]);
+        gen_certs(&rogue, &["--ca-name", "Somebody else's CA"]);
         let (port_a, port_b) = (free_port(), free_port());
         let listen = |p: u16| format!("tls/127.0.0.1:{p}");
         let router_a = site_router(&certs, "router-a", &listen(port_a), &[], None);
