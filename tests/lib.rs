@@ -345,17 +345,37 @@ pub fn monotonic_ns() -> u64 {
 }
 
 /// Why namespace tests cannot run here, if they cannot: they need root and `ip netns`.
+///
+/// # Panics
+/// If they cannot run while `TELEHAPTIC_REQUIRE_NETNS` is set (`.ci/run` sets it), so that CI
+/// never passes a namespace test it skipped.
 #[must_use]
 pub fn netns_unavailable() -> Option<String> {
+    let why = netns_probe();
+    if let Some(why) = &why
+        && std::env::var_os("TELEHAPTIC_REQUIRE_NETNS").is_some()
+    {
+        panic!("namespace tests must run here (TELEHAPTIC_REQUIRE_NETNS is set), but: {why}");
+    }
+    why
+}
+
+fn netns_probe() -> Option<String> {
+    // One name per call: the tests of one binary probe at once (a shared name made one of
+    // them see `File exists` and skip).
+    static PROBES: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
     if !nix::unistd::Uid::effective().is_root() {
         return Some("needs root (network namespaces); CI runs as root".into());
     }
-    let probe = format!("th-probe-{}", std::process::id());
+    let n = PROBES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let probe = format!("th-probe-{}-{n}", std::process::id());
     let ok = Command::new("ip")
         .args(["netns", "add", &probe])
         .status()
         .is_ok_and(|s| s.success());
-    let _ = Command::new("ip").args(["netns", "del", &probe]).status();
+    if ok {
+        let _ = Command::new("ip").args(["netns", "del", &probe]).status();
+    }
     (!ok).then(|| "`ip netns add` failed (iproute2 missing, or no CAP_NET_ADMIN)".into())
 }
 
