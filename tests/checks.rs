@@ -115,6 +115,23 @@ pub fn holds(who: &str, r: &Recording) -> Vec<Hold> {
     out
 }
 
+/// After the hold starting at period index `first`, the station re-aligned and then engaged.
+///
+/// # Panics
+/// If it did not.
+pub fn assert_resumes(who: &str, r: &Recording, first: usize) {
+    let after = states_after(r, first);
+    assert_eq!(
+        after.get(1).map(String::as_str),
+        Some("aligning"),
+        "{who}: {after:?}"
+    );
+    assert!(
+        after.iter().any(|s| s == "engaged"),
+        "{who}: engaged again after the hold: {after:?}"
+    );
+}
+
 /// The states after the hold at `first`, in order and without repeats.
 #[must_use]
 pub fn states_after(r: &Recording, first: usize) -> Vec<String> {

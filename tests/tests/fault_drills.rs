@@ -27,8 +27,8 @@ use std::time::{Duration, Instant};
 
 use recording::read::{Recording, read_recording};
 use telehaptic_tests::checks::{
-    FORCE_LIMIT_N, Hold, NO_JUMP_M_S, WATCHDOG_S, holds, number, peak_speed_m_s, peak_tip_force_n,
-    states_after,
+    FORCE_LIMIT_N, Hold, NO_JUMP_M_S, WATCHDOG_S, assert_resumes, holds, number, peak_speed_m_s,
+    peak_tip_force_n,
 };
 use telehaptic_tests::netem::{Netem, http_get, in_netns, repo};
 use telehaptic_tests::{
@@ -453,16 +453,7 @@ impl Finished {
             .filter(|h| h.ended && h.start_ns + 1_000_000_000 > fault_ns)
             .max_by_key(|h| h.periods)
             .unwrap_or_else(|| panic!("{who}: no SafeHold after the fault: {held:?}"));
-        let after = states_after(r, hold.first);
-        assert_eq!(
-            after.get(1).map(String::as_str),
-            Some("aligning"),
-            "{who}: {after:?}"
-        );
-        assert!(
-            after.iter().any(|s| s == "engaged"),
-            "{who}: engaged again: {after:?}"
-        );
+        assert_resumes(who, r, hold.first);
         hold
     }
 

@@ -12,7 +12,8 @@ use std::time::Duration;
 use protocol::status::StationStatus;
 use recording::read::read_recording;
 use telehaptic_tests::checks::{
-    FORCE_LIMIT_N, NO_JUMP_M_S, holds, peak_speed_m_s, peak_tip_force_n, states_after, transitions,
+    FORCE_LIMIT_N, NO_JUMP_M_S, assert_resumes, holds, peak_speed_m_s, peak_tip_force_n,
+    transitions,
 };
 use telehaptic_tests::{
     StationPair, monotonic_ns, python_dir, python_read_recording, recordings, summary,
@@ -248,16 +249,7 @@ fn cutting_the_link_holds_the_slave_within_the_watchdog_and_reconnecting_resumes
         "the 300 ms outage: {} periods",
         outage.periods
     );
-    let after = states_after(&r, outage.first);
-    assert_eq!(
-        after.get(1).map(String::as_str),
-        Some("aligning"),
-        "{after:?}"
-    );
-    assert!(
-        after.iter().any(|s| s == "engaged"),
-        "engaged again after the outage: {after:?}"
-    );
+    assert_resumes("slave", &r, outage.first);
     let speed = peak_speed_m_s(&r);
     assert!(
         speed < NO_JUMP_M_S,
