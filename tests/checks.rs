@@ -144,3 +144,35 @@ pub fn states_after(r: &Recording, first: usize) -> Vec<String> {
     }
     out
 }
+
+/// The periods around a station's first fault, one line each (time from the recording's start,
+/// lateness, state, reason, sensed force, true tip force, current, velocity, remote age): what
+/// a failing test prints so that a fault in CI can be read without the recording. Empty when the
+/// station never faulted.
+#[must_use]
+pub fn fault_context(r: &Recording) -> String {
+    let p = &r.periods;
+    let Some(at) = p.iter().position(|q| q["state"] == "faulted") else {
+        return String::new();
+    };
+    let t0 = p.first().and_then(|q| number(q, "time_ns")).unwrap_or(0.0);
+    let field = |q: &JsonObject, k: &str| number(q, k).unwrap_or(f64::NAN);
+    let mut out = String::from(
+        "t_s lateness_us state reason force_n contact_force_n current_a velocity_m_s remote_age_ms\n",
+    );
+    for q in &p[at.saturating_sub(30)..(at + 5).min(p.len())] {
+        out.push_str(&format!(
+            "{:.4} {:.0} {} {} {:.3} {:.3} {:.3} {:.4} {:.2}\n",
+            (field(q, "time_ns") - t0) * 1e-9,
+            field(q, "lateness_ns") * 1e-3,
+            q["state"].as_str().unwrap_or("?"),
+            q["reason"].as_str().unwrap_or("-"),
+            field(q, "force_n"),
+            field(q, "contact_force_n"),
+            field(q, "current_a"),
+            field(q, "velocity_m_s"),
+            field(q, "remote_age_s") * 1e3,
+        ));
+    }
+    out
+}

@@ -27,8 +27,8 @@ use std::time::{Duration, Instant};
 
 use recording::read::{Recording, read_recording};
 use telehaptic_tests::checks::{
-    FORCE_LIMIT_N, Hold, NO_JUMP_M_S, WATCHDOG_S, assert_resumes, holds, number, peak_speed_m_s,
-    peak_tip_force_n,
+    FORCE_LIMIT_N, Hold, NO_JUMP_M_S, WATCHDOG_S, assert_resumes, fault_context, holds, number,
+    peak_speed_m_s, peak_tip_force_n,
 };
 use telehaptic_tests::netem::{Netem, http_get, in_netns, repo};
 use telehaptic_tests::{
@@ -520,8 +520,8 @@ fn check_safe(who: &str, r: &Recording) -> Vec<Hold> {
     let held = holds(who, r);
     assert!(
         !r.periods.iter().any(|p| p["state"] == "faulted"),
-        "{who}: faulted: {:?}",
-        r.periods.iter().find(|p| p["state"] == "faulted")
+        "{who}: faulted:\n{}",
+        fault_context(r)
     );
     let tip_n = peak_tip_force_n(r);
     assert!(

@@ -12,8 +12,8 @@ use std::time::Duration;
 use protocol::status::StationStatus;
 use recording::read::read_recording;
 use telehaptic_tests::checks::{
-    FORCE_LIMIT_N, NO_JUMP_M_S, assert_resumes, holds, peak_speed_m_s, peak_tip_force_n,
-    transitions,
+    FORCE_LIMIT_N, NO_JUMP_M_S, assert_resumes, fault_context, holds, peak_speed_m_s,
+    peak_tip_force_n, transitions,
 };
 use telehaptic_tests::{
     StationPair, monotonic_ns, python_dir, python_read_recording, recordings, summary,
@@ -325,7 +325,11 @@ fn a_live_cdob_trial_under_fifty_ms_jitter_and_loss_tracks_within_five_percent()
         assert_ne!(v["state"].as_str(), Some("faulted"), "{name}: {v}");
         let r = read_recording(&recordings(&pair.dir, name)[0]).unwrap();
         let t = transitions(&r);
-        assert!(!t.iter().any(|(to, _)| to == "faulted"), "{name}: {t:?}");
+        assert!(
+            !t.iter().any(|(to, _)| to == "faulted"),
+            "{name}: {t:?}\n{}",
+            fault_context(&r)
+        );
     }
     let none = station_runtime::sim::run(&trial).unwrap();
     assert_eq!(

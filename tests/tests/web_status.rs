@@ -322,7 +322,14 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
     // cleanly.
     for (name, v) in [("master", &m), ("slave", &s)] {
         assert_eq!(v["sessions"].as_u64(), Some(1), "{name}: {v}");
-        assert_ne!(v["state"].as_str(), Some("faulted"), "{name}: {v}");
+        if v["state"].as_str() == Some("faulted") {
+            let newest = recordings(&pair.dir, name).pop();
+            let context = newest
+                .and_then(|f| recording::read::read_recording(&f).ok())
+                .map(|r| telehaptic_tests::checks::fault_context(&r))
+                .unwrap_or_default();
+            panic!("{name} faulted: {v}\n{context}");
+        }
         assert_eq!(v["interrupted"], true, "{name} ended by SIGINT: {v}");
     }
     assert!(s["transitions"].as_u64().unwrap() >= 5, "{s}");
