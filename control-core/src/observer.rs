@@ -406,8 +406,17 @@ impl<const N: usize> DiscreteObserver<N> {
     /// [`DiscreteObserver::update`] over a measured period of `period_s` (a late sample is
     /// further from the last one): the discretisation is interpolated between the two nearest
     /// exact ones of the table (for Table 4.3's observers the state lands within 5·10⁻⁵ of the
-    /// exact step up to 4 periods, 10⁻³ up to 16; exact at the nominal period). Periods outside `nominal/4 … 16·nominal` use the nearest
-    /// end; a non-finite or non-positive one, the nominal period. No allocation.
+    /// exact step up to 4 periods, 10⁻³ up to 16; exact at the nominal period). A period longer
+    /// than the table's `16·nominal` is covered in equal sub-steps within the table, the
+    /// position interpolated linearly between the two samples (which is what the first-order
+    /// hold assumes, so sub-stepping changes nothing but the interpolation error) and the force
+    /// held, up to [`crate::actuator::MAX_ADVANCE_PERIODS`] periods, as far as the simulated
+    /// plant moves in one gap. Periods below `nominal/4` use that end of the table; a
+    /// non-finite or non-positive one, the nominal period. No allocation.
+    ///
+    /// Before the sub-steps, a 4.2 ms stall of a live master (42 periods) was integrated as
+    /// 16 periods while its device had moved for 42: the velocity estimate jumped to
+    /// `42/16` of the true speed and faulted the master on its velocity limit.
     #[inline]
     pub fn update_over(
         &mut self,
@@ -420,16 +429,31 @@ impl<const N: usize> DiscreteObserver<N> {
         if !(ratio.is_finite() && ratio > 0.0) || (ratio - 1.0).abs() <= 1e-9 {
             return self.update(force_n, position_m);
         }
+        let ratio = ratio.min(crate::actuator::MAX_ADVANCE_PERIODS);
+        let top = period_table_ratio(PERIOD_TABLE_LEN - 1);
+        let substeps = (ratio / top).ceil().max(1.0);
+        let step = self.interpolated(ratio / substeps);
+        let from_m = self.u_prev[1];
+        let n = substeps as u32;
+        for k in 1..n {
+            let w = f64::from(k) / substeps;
+            self.advance(&step, force_n, from_m + w * (position_m - from_m));
+        }
+        self.advance(&step, force_n, position_m)
+    }
+
+    /// The discretisation for `ratio` nominal periods (`nominal/4 … 16·nominal`), linear in
+    /// the period between the two nearest table entries.
+    #[inline]
+    fn interpolated(&self, ratio: f64) -> Discretization<N> {
         let last = (PERIOD_TABLE_LEN - 1) as f64;
         let x =
             (PERIOD_TABLE_PER_OCTAVE * ratio.log2() + PERIOD_TABLE_NOMINAL as f64).clamp(0.0, last);
         let i = (x.floor() as usize).min(PERIOD_TABLE_LEN - 2);
-        // Linear in the period between the two entries.
         let (t0, t1) = (period_table_ratio(i), period_table_ratio(i + 1));
         let w = ((ratio.clamp(t0, period_table_ratio(PERIOD_TABLE_LEN - 1)) - t0) / (t1 - t0))
             .clamp(0.0, 1.0);
-        let step = self.table[i].lerp(&self.table[i + 1], w);
-        self.advance(&step, force_n, position_m)
+        self.table[i].lerp(&self.table[i + 1], w)
     }
 
     #[inline]
@@ -870,6 +894,32 @@ mod tests {
             over.update_over(0.02, 1.3e-4, f64::NAN),
             "no measurement: nominal"
         );
+    }
+
+    #[test]
+    fn a_stall_longer_than_the_table_is_integrated_in_sub_steps() {
+        // The nominal plant moving at a constant 20 mm/s, observed every period, then one
+        // period of 42 T (a 4.2 ms stall of a live loop): the velocity estimate stays on the
+        // true speed (before the sub-steps, the stall was integrated as 16 T and the estimate
+        // jumped to 42/16 of it), and lands on the exact 42 T discretisation's.
+        let model = slave_dob_model();
+        let t = SamplePeriod::THESIS.as_secs();
+        let v = 0.02;
+        let mut o = model.discretize(SamplePeriod::THESIS);
+        for k in 1..=20_000 {
+            o.update(0.0, v * f64::from(k) * t);
+        }
+        let mut exact = o.clone();
+        exact.nominal = model.discretization(42.0 * t);
+        let q = v * (20_000.0 + 42.0) * t;
+        let a = o.update_over(0.0, q, 42.0 * t);
+        let b = exact.update(0.0, q);
+        assert!((a.velocity_m_s - v).abs() < 1e-2 * v, "{a:?}");
+        // Against the exact 42 T step: the velocity within 2·10⁻³ of it (1.1·10⁻³ measured), and
+        // a disturbance estimate that the interpolated 14 T entries leave under 1 mN (0.35 mN
+        // measured).
+        assert!((a.velocity_m_s - b.velocity_m_s).abs() < 2e-3 * v, "{a:?} {b:?}");
+        assert!((a.disturbance_n - b.disturbance_n).abs() < 1e-3, "{a:?} {b:?}");
     }
 
     #[test]
