@@ -222,6 +222,12 @@ impl<const N: usize> ModalBilateral<N> {
         }
     }
 
+    /// The modal controllers' gains.
+    #[must_use]
+    pub fn gains(&self) -> &BilateralGains<N> {
+        &self.gains
+    }
+
     /// The modal acceleration references `(Q̈_diff, Q̈_com)` per axis (Eq. 3.7–3.9).
     #[must_use]
     pub fn modal_references(

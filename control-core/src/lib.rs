@@ -37,6 +37,7 @@ pub mod passivity;
 pub mod rig;
 pub mod scenario;
 pub mod timing;
+pub mod wave;
 
 pub use error::DesignError;
 pub use timing::SamplePeriod;

@@ -918,8 +918,14 @@ mod tests {
         // Against the exact 42 T step: the velocity within 2·10⁻³ of it (1.1·10⁻³ measured), and
         // a disturbance estimate that the interpolated 14 T entries leave under 1 mN (0.35 mN
         // measured).
-        assert!((a.velocity_m_s - b.velocity_m_s).abs() < 2e-3 * v, "{a:?} {b:?}");
-        assert!((a.disturbance_n - b.disturbance_n).abs() < 1e-3, "{a:?} {b:?}");
+        assert!(
+            (a.velocity_m_s - b.velocity_m_s).abs() < 2e-3 * v,
+            "{a:?} {b:?}"
+        );
+        assert!(
+            (a.disturbance_n - b.disturbance_n).abs() < 1e-3,
+            "{a:?} {b:?}"
+        );
     }
 
     #[test]

@@ -16,7 +16,7 @@ use thiserror::Error;
 /// The frame magic: `"TH"`.
 pub const MAGIC: [u8; 2] = *b"TH";
 /// The protocol version this crate speaks.
-pub const PROTOCOL_VERSION: u8 = 2;
+pub const PROTOCOL_VERSION: u8 = 3;
 /// Most degrees of freedom a sample carries.
 pub const MAX_DOF: usize = 6;
 /// Largest frame accepted or produced (bytes).
@@ -243,6 +243,10 @@ pub struct Sample {
     pub reference: Option<SlaveReference>,
     /// Cumulative energy per axis (J), for passivity observers.
     pub energy_j: Option<Axes>,
+    /// The sender's outgoing wave variable per axis (√(N·s/m)·m/s, i.e. √W), when the channel
+    /// runs wave variables: the forward wave `u` from a master, the returning wave `v` from a
+    /// slave (`control_core::wave`).
+    pub wave: Option<Axes>,
     /// Safety state.
     pub flags: SafetyFlags,
 }
@@ -261,6 +265,7 @@ impl Sample {
             force: Axes::zeros(dof),
             reference: None,
             energy_j: None,
+            wave: None,
             flags: SafetyFlags::default(),
         }
     }
@@ -270,13 +275,14 @@ impl Sample {
     pub fn dof(&self) -> Option<usize> {
         let n = self.position.dof();
         let optional_ok = self.energy_j.is_none_or(|a| a.dof() == n)
+            && self.wave.is_none_or(|a| a.dof() == n)
             && self.reference.is_none_or(|r| r.dof() == Some(n));
         (self.velocity.dof() == n && self.force.dof() == n && optional_ok).then_some(n)
     }
 
     fn first_non_finite(&self) -> Option<&'static str> {
         let r = self.reference.as_ref();
-        let fields: [(&'static str, Option<&Axes>); 7] = [
+        let fields: [(&'static str, Option<&Axes>); 8] = [
             ("position", Some(&self.position)),
             ("velocity", Some(&self.velocity)),
             ("force", Some(&self.force)),
@@ -284,6 +290,7 @@ impl Sample {
             ("reference.position", r.map(|r| &r.position)),
             ("reference.velocity", r.map(|r| &r.velocity)),
             ("energy_j", self.energy_j.as_ref()),
+            ("wave", self.wave.as_ref()),
         ];
         fields
             .iter()
@@ -698,6 +705,7 @@ impl SampleReader<'_> {
         self.axes_into(&mut out.force)?;
         self.option_reference_into(&mut out.reference)?;
         self.option_axes_into(&mut out.energy_j)?;
+        self.option_axes_into(&mut out.wave)?;
         out.flags = SafetyFlags(self.byte()?);
         Some(())
     }
@@ -824,6 +832,7 @@ mod tests {
             force: Axes::new(&[1.5, 0.0, 0.0]).unwrap(),
             reference: None,
             energy_j: Some(Axes::new(&[0.0, 0.125, 0.0]).unwrap()),
+            wave: Some(Axes::new(&[0.25, 0.0, -0.5]).unwrap()),
             flags: SafetyFlags(SafetyFlags::ENGAGED),
         }
     }
@@ -845,7 +854,7 @@ mod tests {
         let n = encode(0x0102_0304, &Message::Sample(sample_3dof()), &mut buf).unwrap();
         assert_eq!(
             hex(&buf[..n]),
-            "5448020104030201\
+            "5448030104030201\
              07\
              fb94ebdc03\
              05\
@@ -855,6 +864,7 @@ mod tests {
              03000000000000f83f00000000000000000000000000000000\
              00\
              01030000000000000000000000000000c03f0000000000000000\
+             0103000000000000d03f0000000000000000000000000000e0bf\
              01"
         );
         let n = encode(
@@ -866,13 +876,13 @@ mod tests {
             &mut buf,
         )
         .unwrap();
-        assert_eq!(hex(&buf[..n]), "5448020401000000ac0205");
+        assert_eq!(hex(&buf[..n]), "5448030401000000ac0205");
         let control = ControlMessage {
             seq: 2,
             command: ControlCommand::EStop,
         };
         let n = encode(1, &Message::Control(control), &mut buf).unwrap();
-        assert_eq!(hex(&buf[..n]), "54480205010000000202");
+        assert_eq!(hex(&buf[..n]), "54480305010000000202");
     }
 
     #[test]
@@ -1035,8 +1045,9 @@ mod tests {
                 axes_strategy(dof),
                 proptest::option::of((axes_strategy(dof), axes_strategy(dof), axes_strategy(dof))),
                 proptest::option::of(axes_strategy(dof)),
+                proptest::option::of(axes_strategy(dof)),
             )
-                .prop_map(|((seq, t, echo, hold, flags), p, v, f, r, e)| Sample {
+                .prop_map(|((seq, t, echo, hold, flags), p, v, f, r, e, w)| Sample {
                     seq,
                     sender_time_ns: t,
                     echo_seq: echo,
@@ -1050,6 +1061,7 @@ mod tests {
                         velocity,
                     }),
                     energy_j: e,
+                    wave: w,
                     flags: SafetyFlags(flags),
                 })
         })

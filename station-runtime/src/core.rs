@@ -65,6 +65,7 @@ use control_core::bilateral::{ModalBilateral, Role, SideState};
 use control_core::compensation::{Cdob, EchoedState};
 use control_core::passivity::{TdpaOutput, TdpaPort};
 use control_core::rig::RigSide;
+use control_core::wave::{WaveMaster, WaveParams, WaveSlave};
 use nalgebra::SVector;
 use protocol::{Axes, SafetyFlags, Sample, SlaveReference};
 use serde::{Deserialize, Serialize};
@@ -90,6 +91,41 @@ pub enum Compensation {
         #[serde(default = "default_cdob_rebase")]
         rebase_rad_s: f64,
     },
+    /// The uncompensated law with the TDPA passivity controller acting at both ports
+    /// ([`control_core::passivity`]): the law is left as it is, and each port dissipates the
+    /// energy its observer sees the channel generate. The same as `none` with
+    /// `[passivity] controller = true`; its damping bound is `[passivity] max_damping_n_s_m`.
+    Tdpa,
+    /// Wave variables in place of the 4-channel law ([`control_core::wave`]): the master
+    /// renders the wave force by force control, the slave servos to the wave's velocity
+    /// command; a passive filter on each received wave and a slow drift correction.
+    Wave {
+        /// Wave impedance `b` (N·s/m).
+        #[serde(default = "default_wave_impedance")]
+        impedance_n_s_m: f64,
+        /// Cut-off of the passive wave filter (rad/s).
+        #[serde(default = "default_wave_filter")]
+        filter_rad_s: f64,
+        /// Drift correction bandwidth (rad/s); 0 for the pure wave channel.
+        #[serde(default = "default_wave_drift")]
+        drift_rad_s: f64,
+    },
+}
+
+/// 20 N·s/m: at 50 ms one way a wave channel feels like about `b/T` = 400 N/m, near the soft
+/// object's 500 N/m (note §2.3), and free motion costs `b·v` = 26 mN at the forceps' peak
+/// speed.
+fn default_wave_impedance() -> f64 {
+    20.0
+}
+
+/// 300 Hz: above the operator's and the task's bandwidth, below the jitter of arrivals.
+fn default_wave_filter() -> f64 {
+    2_000.0
+}
+
+fn default_wave_drift() -> f64 {
+    1.0
 }
 
 fn default_cdob_cutoff() -> f64 {
@@ -101,7 +137,8 @@ fn default_cdob_rebase() -> f64 {
 }
 
 impl Compensation {
-    /// Parses `none` or `cdob` (with the default cut-off).
+    /// Parses `none`, `cdob` (with the default cut-off), `tdpa` or `wave` (with the default
+    /// impedance, filter and drift correction).
     ///
     /// # Errors
     /// Any other name.
@@ -112,7 +149,15 @@ impl Compensation {
                 cutoff_rad_s: default_cdob_cutoff(),
                 rebase_rad_s: default_cdob_rebase(),
             }),
-            other => Err(format!("unknown compensation {other:?} (none | cdob)")),
+            "tdpa" => Ok(Self::Tdpa),
+            "wave" => Ok(Self::Wave {
+                impedance_n_s_m: default_wave_impedance(),
+                filter_rad_s: default_wave_filter(),
+                drift_rad_s: default_wave_drift(),
+            }),
+            other => Err(format!(
+                "unknown compensation {other:?} (none | cdob | tdpa | wave)"
+            )),
         }
     }
 
@@ -122,6 +167,8 @@ impl Compensation {
         match self {
             Self::None => "none",
             Self::Cdob { .. } => "cdob",
+            Self::Tdpa => "tdpa",
+            Self::Wave { .. } => "wave",
         }
     }
 }
@@ -347,6 +394,26 @@ pub struct ChannelCompensators {
     pub cdob: Option<Cdob<1>>,
     /// The passivity observer (and controller) on this station's port.
     pub tdpa: TdpaPort,
+    /// This station's end of a wave-variable channel in a `wave` trial.
+    pub wave: Option<WaveEnd>,
+}
+
+/// A station's end of a wave-variable channel.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum WaveEnd {
+    /// The master's: velocity in, force out.
+    Master(WaveMaster),
+    /// The slave's: force in, velocity command out.
+    Slave(WaveSlave),
+}
+
+impl WaveEnd {
+    fn reset(&mut self) {
+        match self {
+            Self::Master(m) => m.reset(),
+            Self::Slave(s) => s.reset(),
+        }
+    }
 }
 
 /// One station: its device, observers, law, compensator and supervisor.
@@ -360,6 +427,9 @@ pub struct StationCore<D> {
     hold: HoldGains,
     cdob: Option<Cdob<1>>,
     tdpa: TdpaPort,
+    wave: Option<WaveEnd>,
+    /// The wave this period sends, in a `wave` trial.
+    wave_out: f64,
     seq: u32,
     remote: Option<Remote>,
     hold_position_m: f64,
@@ -428,6 +498,8 @@ impl<D: Device> StationCore<D> {
             hold,
             cdob: channel.cdob,
             tdpa: channel.tdpa,
+            wave: channel.wave,
+            wave_out: 0.0,
             seq: 0,
             remote: None,
             hold_position_m: 0.0,
@@ -455,6 +527,9 @@ impl<D: Device> StationCore<D> {
         self.servo_offset_m = None;
         self.cdob_peer = false;
         self.tdpa.reset();
+        if let Some(w) = self.wave.as_mut() {
+            w.reset();
+        }
     }
 
     /// The device.
@@ -557,9 +632,16 @@ impl<D: Device> StationCore<D> {
         let state_before = self.supervisor.state();
         if state_before == SafetyState::Aligning && self.last_state != SafetyState::Aligning {
             self.align_offset_m = self.differential_m(&local, &remote_used);
+            if let Some(w) = self.wave.as_mut() {
+                w.reset();
+            }
         }
         let ramp = self.supervisor.ramp(now_s);
-        let (a_local, a_slave) = self.bilateral(&local, &remote_used, ramp);
+        let (a_local, a_slave) = if self.wave.is_some() {
+            (self.wave_reference(&local, ramp), None)
+        } else {
+            self.bilateral(&local, &remote_used, ramp)
+        };
         // 5. The prospective command, checked by the supervisor.
         let limited_force_n = match self.role {
             Role::Slave => local.force_n[0],
@@ -671,6 +753,42 @@ impl<D: Device> StationCore<D> {
             + self.hold.kv_per_s * (model.model_velocity_m_s - local.velocity_m_s[0])
     }
 
+    /// In a `wave` trial, this station's acceleration reference from its end of the wave
+    /// channel (module docs of [`control_core::wave`]), with the received wave scaled by the
+    /// alignment ramp; sets the wave to send.
+    fn wave_reference(&mut self, local: &SideState<1>, ramp: f64) -> f64 {
+        let control_core::bilateral::Scaling { alpha, beta } = self.law.scaling();
+        let received = self
+            .remote
+            .and_then(|r| r.sample.wave)
+            .map_or(0.0, |w| first(&w));
+        let kf = self.law.gains().kf_m_s2_per_n[0];
+        let (kp, kv) = (self.hold.kp_per_s2, self.hold.kv_per_s);
+        let master_position_m = self
+            .remote
+            .map_or(local.position_m[0], |r| first(&r.sample.position) / alpha);
+        match self.wave.as_mut() {
+            Some(WaveEnd::Master(m)) => {
+                let w = m.step(local.velocity_m_s[0] / alpha, received, ramp);
+                self.wave_out = w.forward;
+                kf * (local.force_n[0] - beta * w.force_n)
+            }
+            Some(WaveEnd::Slave(s)) => {
+                let w = s.step(
+                    received,
+                    ramp,
+                    -local.force_n[0],
+                    local.position_m[0],
+                    master_position_m,
+                );
+                self.wave_out = w.returning;
+                kv * (w.velocity_m_s - local.velocity_m_s[0])
+                    + kp * (w.position_m - local.position_m[0])
+            }
+            None => 0.0,
+        }
+    }
+
     /// This station's acceleration reference and, at a CDOB master, the slave's. Per axis, with `R` the law's modal-to-joint map,
     /// `q̈_ref = R_row,0 Q̈_diff + R_row,1 Q̈_com` (Eq. 3.10 or its oblique form).
     fn bilateral(
@@ -736,6 +854,7 @@ impl<D: Device> StationCore<D> {
             force: axes1(local.force_n[0]),
             reference,
             energy_j: Some(axes1(self.tdpa.energy_in_j())),
+            wave: self.wave.is_some().then(|| axes1(self.wave_out)),
             flags: SafetyFlags(flags),
         }
     }
@@ -765,8 +884,28 @@ pub fn simulated_cores(
     let period = control_core::SamplePeriod::THESIS;
     let dt = period.as_secs();
     let parts = control_core::rig::RigParts::build(rig)?;
+    let wave = |master: bool| -> Result<Option<WaveEnd>, control_core::DesignError> {
+        let Compensation::Wave {
+            impedance_n_s_m,
+            filter_rad_s,
+            drift_rad_s,
+        } = compensation
+        else {
+            return Ok(None);
+        };
+        let params = WaveParams {
+            impedance_n_s_m,
+            filter_rad_s,
+            drift_rad_s,
+        };
+        Ok(Some(if master {
+            WaveEnd::Master(WaveMaster::new(params, dt)?)
+        } else {
+            WaveEnd::Slave(WaveSlave::new(params, dt)?)
+        }))
+    };
     let cdob = match compensation {
-        Compensation::None => None,
+        Compensation::None | Compensation::Tdpa | Compensation::Wave { .. } => None,
         Compensation::Cdob {
             cutoff_rad_s,
             rebase_rad_s,
@@ -778,7 +917,8 @@ pub fn simulated_cores(
             SVector::zeros(),
         )?),
     };
-    let tdpa = TdpaPort::new(dt, passivity.controller, passivity.max_damping_n_s_m)?;
+    let controller = passivity.controller || compensation == Compensation::Tdpa;
+    let tdpa = TdpaPort::new(dt, controller, passivity.max_damping_n_s_m)?;
     let master = StationCore::new(
         Role::Master,
         SimulatedMaster::new(parts.master_plant, parts.operator),
@@ -786,7 +926,11 @@ pub fn simulated_cores(
         parts.law,
         Supervisor::new(limits)?,
         HoldGains::TABLE_4_3,
-        ChannelCompensators { cdob, tdpa },
+        ChannelCompensators {
+            cdob,
+            tdpa,
+            wave: wave(true)?,
+        },
     );
     let slave = StationCore::new(
         Role::Slave,
@@ -795,7 +939,11 @@ pub fn simulated_cores(
         parts.law,
         Supervisor::new(limits)?,
         HoldGains::TABLE_4_3,
-        ChannelCompensators { cdob: None, tdpa },
+        ChannelCompensators {
+            cdob: None,
+            tdpa,
+            wave: wave(false)?,
+        },
     );
     Ok((master, slave))
 }

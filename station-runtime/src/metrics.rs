@@ -9,6 +9,17 @@
 //!   transport delay is forgiven; `alignment_delay_s` is that `τ`;
 //! - `motion_amplitude_m`: half the master's peak-to-peak travel;
 //! - `force_rms_error_n`: RMS of `f_m + β f_s` (the stations' estimates, same instant);
+//! - `force_rms_error_aligned_n`: the same with the slave's force shifted by the lag that
+//!   minimises it, `f_m(t) + β f_s(t − τ_f)` (the force travels from slave to master), and
+//!   `force_rms_error_normalised`: that divided by the RMS of `β f_s` (0 is perfect, 1 is as bad
+//!   as feeling nothing);
+//! - `peak_operator_force_n`: the largest `|f_m|`, what the operator's hand pushes;
+//! - `transmitted_stiffness_n_per_m` and `environment_stiffness_n_per_m`: least-squares slopes
+//!   of `|f_m|` over `q_m` and of the contact force over `q_s`, on the samples in contact
+//!   (contact force above 10 mN), or `None` with fewer than 100 such samples. With position
+//!   scaling α (`q_m = α q_s`) and force scaling β (`f_m = −β f_s`), a transparent channel
+//!   shows `β/α` times the environment's;
+//!   [`TrackingMetrics::stiffness_ratio`] divides that out;
 //! - `peak_tip_force_n`: the largest true contact force;
 //! - growth: the aligned tracking error's RMS over the last quarter at most twice that over
 //!   the second quarter plus 1 % of the amplitude (a growing oscillation fails it).
@@ -18,13 +29,18 @@ use serde::Serialize;
 
 /// Largest lag searched for the aligned error (s).
 const MAX_ALIGNMENT_S: f64 = 0.4;
+/// A sample is in contact above this true contact force (N).
+const CONTACT_N: f64 = 0.01;
+/// Fewest samples in contact a stiffness is estimated from.
+const MIN_CONTACT_SAMPLES: usize = 100;
 
 /// The 1 kHz record a trial's metrics come from (module docs).
 #[derive(Debug, Clone, Default)]
 pub struct TrackingSeries {
     q_m: Vec<f64>,
     q_s: Vec<f64>,
-    force_sum: Vec<f64>,
+    f_m: Vec<f64>,
+    beta_f_s: Vec<f64>,
     contact: Vec<f64>,
 }
 
@@ -41,10 +57,35 @@ pub struct TrackingMetrics {
     pub amplitude_m: f64,
     /// RMS of `f_m + β f_s` (N).
     pub force_rms_n: f64,
+    /// RMS of `f_m(t) + β f_s(t − τ_f)` at the best `τ_f` (N).
+    pub force_rms_aligned_n: f64,
+    /// That RMS over the RMS of `β f_s` (0 when the slave felt nothing).
+    pub force_rms_normalised: f64,
+    /// Largest `|f_m|` (N).
+    pub peak_operator_force_n: f64,
+    /// Slope of `|f_m|` over `q_m` in contact (N/m).
+    pub transmitted_stiffness_n_per_m: Option<f64>,
+    /// Slope of the contact force over `q_s` in contact (N/m).
+    pub environment_stiffness_n_per_m: Option<f64>,
     /// Largest true contact force (N).
     pub peak_contact_n: f64,
     /// The late aligned error is at most twice the early one plus 1 % of the amplitude.
     pub growth_ok: bool,
+}
+
+impl TrackingMetrics {
+    /// The transmitted stiffness over what a transparent channel with scalings `alpha`, `beta`
+    /// shows of the environment's (`β k_e / α`): 1 is transparent, below 1 feels softer.
+    #[must_use]
+    pub fn stiffness_ratio(&self, alpha: f64, beta: f64) -> Option<f64> {
+        match (
+            self.transmitted_stiffness_n_per_m,
+            self.environment_stiffness_n_per_m,
+        ) {
+            (Some(t), Some(e)) if e > 0.0 && beta > 0.0 => Some(t * alpha / (beta * e)),
+            _ => None,
+        }
+    }
 }
 
 fn rms(values: impl Iterator<Item = f64>) -> f64 {
@@ -59,17 +100,49 @@ impl TrackingSeries {
         Self {
             q_m: Vec::with_capacity(n),
             q_s: Vec::with_capacity(n),
-            force_sum: Vec::with_capacity(n),
+            f_m: Vec::with_capacity(n),
+            beta_f_s: Vec::with_capacity(n),
             contact: Vec::with_capacity(n),
         }
     }
 
-    /// One sample: true positions, `f_m + β f_s`, true contact force.
-    pub fn push(&mut self, q_m: f64, q_s: f64, force_sum: f64, contact: f64) {
+    /// One sample: true positions, the master's force estimate `f_m`, the slave's scaled by the
+    /// force scaling (`β f_s`), the true contact force.
+    pub fn push(&mut self, q_m: f64, q_s: f64, f_m: f64, beta_f_s: f64, contact: f64) {
         self.q_m.push(q_m);
         self.q_s.push(q_s);
-        self.force_sum.push(force_sum);
+        self.f_m.push(f_m);
+        self.beta_f_s.push(beta_f_s);
         self.contact.push(contact);
+    }
+
+    /// The lag (samples) in `0..=max_lag` minimising the RMS of `pair(i, lag)` over
+    /// `max_lag..n`, and that RMS.
+    fn best_lag(n: usize, max_lag: usize, pair: impl Fn(usize, usize) -> f64) -> (usize, f64) {
+        (0..=max_lag)
+            .map(|lag| (lag, rms((max_lag..n).map(|i| pair(i, lag)))))
+            .fold(
+                (0, f64::INFINITY),
+                |best, c| if c.1 < best.1 { c } else { best },
+            )
+    }
+
+    /// Least-squares slope of `y` over `x` on the samples in contact (module docs).
+    fn contact_slope(&self, x: &[f64], y: impl Fn(usize) -> f64) -> Option<f64> {
+        let in_contact: Vec<usize> = (0..self.contact.len())
+            .filter(|&i| self.contact[i].abs() > CONTACT_N)
+            .collect();
+        if in_contact.len() < MIN_CONTACT_SAMPLES {
+            return None;
+        }
+        let n = in_contact.len() as f64;
+        let mx = in_contact.iter().map(|&i| x[i]).sum::<f64>() / n;
+        let my = in_contact.iter().map(|&i| y(i)).sum::<f64>() / n;
+        let (sxy, sxx) = in_contact.iter().fold((0.0, 0.0), |(sxy, sxx), &i| {
+            let dx = x[i] - mx;
+            (sxy + dx * (y(i) - my), sxx + dx * dx)
+        });
+        (sxx > 0.0).then(|| sxy / sxx)
     }
 
     /// `q_m(i − lag) − α q_s(i)` for i in `range`.
@@ -90,12 +163,11 @@ impl TrackingSeries {
         let n = self.q_m.len();
         let max_lag = ((MAX_ALIGNMENT_S / step_s) as usize).min(n / 2);
         // Compare every lag on the same samples (those at or after the largest lag).
-        let (best_lag, aligned) = (0..=max_lag)
-            .map(|lag| (lag, rms(self.errors(alpha, lag, max_lag..n))))
-            .fold(
-                (0, f64::INFINITY),
-                |best, c| if c.1 < best.1 { c } else { best },
-            );
+        let (best_lag, aligned) =
+            Self::best_lag(n, max_lag, |i, lag| self.q_m[i - lag] - alpha * self.q_s[i]);
+        let (_, force_aligned) =
+            Self::best_lag(n, max_lag, |i, lag| self.f_m[i] + self.beta_f_s[i - lag]);
+        let slave_force_rms = rms(self.beta_f_s.iter().copied());
         let (lo, hi) = self
             .q_m
             .iter()
@@ -111,7 +183,24 @@ impl TrackingSeries {
             aligned_rms_m: if aligned.is_finite() { aligned } else { 0.0 },
             lag_s: best_lag as f64 * step_s,
             amplitude_m: amplitude,
-            force_rms_n: rms(self.force_sum.iter().copied()),
+            force_rms_n: rms((0..n).map(|i| self.f_m[i] + self.beta_f_s[i])),
+            force_rms_aligned_n: if force_aligned.is_finite() {
+                force_aligned
+            } else {
+                0.0
+            },
+            force_rms_normalised: if slave_force_rms > 0.0 && force_aligned.is_finite() {
+                force_aligned / slave_force_rms
+            } else {
+                0.0
+            },
+            peak_operator_force_n: self.f_m.iter().fold(0.0, |p, &f| p.max(f.abs())),
+            transmitted_stiffness_n_per_m: self
+                .contact_slope(&self.q_m, |i| self.f_m[i].abs())
+                .map(f64::abs),
+            environment_stiffness_n_per_m: self
+                .contact_slope(&self.q_s, |i| self.contact[i].abs())
+                .map(f64::abs),
             peak_contact_n: self.contact.iter().fold(0.0, |p, &c| p.max(c.abs())),
             growth_ok: last.is_finite() && last <= 2.0 * second + 0.01 * amplitude,
         }
@@ -184,10 +273,76 @@ pub fn from_recordings(
         series.push(
             q_m,
             q_s,
-            f_m + beta * f_s,
+            f_m,
+            beta * f_s,
             field(s, "contact_force_n").unwrap_or(0.0),
         );
         t += 1_000_000;
     }
     Ok(series.metrics(alpha, 1e-3))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A sinusoidal master, a slave that follows it `lag` samples late (scaled by α), a contact
+    /// of stiffness `k_e` on the slave's positive side, and a master that feels the slave's force
+    /// `force_lag` samples late (scaled by β): the closed form every metric must recover.
+    fn series(alpha: f64, beta: f64, k_e: f64, lag: usize, force_lag: usize) -> TrackingSeries {
+        let n = 4_000;
+        let q_m: Vec<f64> = (0..n)
+            .map(|i| 1e-3 * (2.0 * std::f64::consts::PI * i as f64 * 1e-3).sin())
+            .collect();
+        let q_s: Vec<f64> = (0..n)
+            .map(|i| if i >= lag { q_m[i - lag] / alpha } else { 0.0 })
+            .collect();
+        let contact: Vec<f64> = q_s.iter().map(|q| k_e * q.max(0.0)).collect();
+        // The slave's RFOB reports the force the tip exerts: −contact.
+        let beta_f_s: Vec<f64> = contact.iter().map(|c| -beta * c).collect();
+        let mut s = TrackingSeries::with_capacity(n);
+        for i in 0..n {
+            let f_m = if i >= force_lag {
+                -beta_f_s[i - force_lag]
+            } else {
+                0.0
+            };
+            s.push(q_m[i], q_s[i], f_m, beta_f_s[i], contact[i]);
+        }
+        s
+    }
+
+    #[test]
+    fn a_pure_transport_delay_is_forgiven_by_the_aligned_errors() {
+        let (alpha, beta) = (2.0, 0.5);
+        let m = series(alpha, beta, 500.0, 50, 50).metrics(alpha, 1e-3);
+        assert!((m.lag_s - 0.050).abs() < 1e-12, "{m:?}");
+        assert!(m.aligned_rms_m < 1e-12, "{m:?}");
+        assert!(m.raw_rms_m > 1e-4, "the raw error sees the delay: {m:?}");
+        assert!(
+            m.force_rms_aligned_n < 1e-12 && m.force_rms_normalised < 1e-9,
+            "{m:?}"
+        );
+        assert!(m.force_rms_n > 1e-3, "{m:?}");
+        assert!(
+            (m.peak_operator_force_n - beta * 500.0 * 1e-3 / alpha).abs() < 1e-6,
+            "{m:?}"
+        );
+    }
+
+    #[test]
+    fn a_transparent_channel_transmits_the_environments_stiffness() {
+        let (alpha, beta, k_e) = (2.0, 0.5, 500.0);
+        let m = series(alpha, beta, k_e, 0, 0).metrics(alpha, 1e-3);
+        let e = m.environment_stiffness_n_per_m.unwrap();
+        assert!((e - k_e).abs() < 1e-6 * k_e, "{m:?}");
+        assert!(
+            (m.stiffness_ratio(alpha, beta).unwrap() - 1.0).abs() < 1e-6,
+            "{m:?}"
+        );
+        // Free motion has no contact, so no stiffness.
+        let free = series(alpha, beta, 0.0, 0, 0).metrics(alpha, 1e-3);
+        assert_eq!(free.transmitted_stiffness_n_per_m, None);
+        assert_eq!(free.stiffness_ratio(alpha, beta), None);
+    }
 }

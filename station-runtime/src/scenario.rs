@@ -9,7 +9,7 @@ use protocol::impair::ImpairmentProfile;
 use serde::Deserialize;
 
 use crate::core::{Compensation, PassivityConfig};
-use crate::sim::VirtualTrial;
+use crate::sim::{SampleDeadband, VirtualTrial};
 use crate::supervisor::SafetyLimits;
 
 /// A trial description (see the module docs and `deploy/scenarios/*.toml`).
@@ -48,6 +48,10 @@ pub struct Scenario {
     /// The TDPA passivity observer (always on) and controller (off unless asked for).
     #[serde(default)]
     pub passivity: PassivityConfig,
+    /// The perceptual deadband on both stations' samples (virtual-time trials only so far):
+    /// `{ weber_fraction = 0.1 }`, floors and heartbeat optional.
+    #[serde(default)]
+    pub deadband: Option<SampleDeadband>,
 }
 
 fn default_seconds() -> f64 {
@@ -134,6 +138,7 @@ impl Scenario {
             seconds: self.seconds,
             settle_s: self.settle_s,
             seed: self.seed,
+            deadband: self.deadband,
         })
     }
 }

@@ -3,17 +3,39 @@
 //! [`Impaired`] on each receiving side, driven by one [`ManualClock`]. Deterministic for a seed,
 //! and far faster than real time (no sleeping, no threads).
 //!
-//! Its metrics are [`crate::metrics`]'s.
+//! Its tracking metrics are [`crate::metrics`]'s. Besides them a trial counts what the channel
+//! carried and what the passivity observer saw:
+//! - `packets_per_s`: samples sent per second, the mean of the two directions, and
+//!   `packet_reduction`: the fraction of periods that sent nothing (0 without a deadband);
+//! - `passivity_min_j`: the lowest TDPA observer `W` of either port (J), and
+//!   `passivity_below_zero_s`: how long either port's `W` was negative (the observer runs and is
+//!   counted whether or not its controller acts);
+//! - `damping_energy_j`: the energy the passivity controllers dissipated, `Σ |f_pc v| T` over
+//!   both ports, and `peak_damping_n_s_m`: the largest damping either applied.
+//!
+//! ## The perceptual deadband
+//! With a [`SampleDeadband`], each station sends a period's sample only when its position,
+//! velocity or force has left the band of Weber fraction `k` around the last one it sent (each
+//! with an absolute floor in its own unit), or when `max_interval_s` has passed (a heartbeat
+//! below the watchdog, so that a still station is not taken for a dead link). The receiver
+//! holds the newest sample, the deadband's zero-order-hold reconstruction
+//! ([`protocol::deadband`]). What a skipped period does to each method:
+//! - the TDPA's energy counters are cumulative, so a skipped sample only delays the peer's
+//!   energy credit: the observer stays conservative (it can only see less energy in than went
+//!   in), never optimistic;
+//! - a CDOB master's slave references ride in the samples: a skipped period's reference is not
+//!   sent, and the slave's playout repeats the last one as it does for a lost one.
 
 use std::time::Instant;
 
 use control_core::SamplePeriod;
 use control_core::rig::RigConfig;
 use protocol::clock::ManualClock;
+use protocol::deadband::{DeadbandEncoder, DeadbandError, DeadbandParams, Reconstruction};
 use protocol::impair::{Impaired, ImpairmentProfile};
 use protocol::memory::MemoryLink;
 use protocol::{Expect, Frame, Heartbeat, Link, Message, Sample, decode_into};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::core::{Compensation, PassivityConfig, StationCore, simulated_cores};
 use crate::device::Device;
@@ -39,6 +61,100 @@ pub struct VirtualTrial {
     pub settle_s: f64,
     /// Seed of the network's random decisions.
     pub seed: u64,
+    /// The perceptual deadband on both stations' samples (module docs); none sends every
+    /// period.
+    pub deadband: Option<SampleDeadband>,
+}
+
+/// The perceptual deadband on a station's samples (module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SampleDeadband {
+    /// Weber fraction `k` (0.1 for 10 %).
+    pub weber_fraction: f64,
+    /// Absolute threshold on the position (m).
+    #[serde(default = "default_position_floor_m")]
+    pub position_floor_m: f64,
+    /// Absolute threshold on the velocity (m/s).
+    #[serde(default = "default_velocity_floor_m_s")]
+    pub velocity_floor_m_s: f64,
+    /// Absolute threshold on the force (N).
+    #[serde(default = "default_force_floor_n")]
+    pub force_floor_n: f64,
+    /// Longest time without a sample (s): below the 20 ms watchdog.
+    #[serde(default = "default_max_interval_s")]
+    pub max_interval_s: f64,
+}
+
+fn default_position_floor_m() -> f64 {
+    1e-6
+}
+fn default_velocity_floor_m_s() -> f64 {
+    1e-4
+}
+fn default_force_floor_n() -> f64 {
+    5e-3
+}
+fn default_max_interval_s() -> f64 {
+    0.01
+}
+
+impl SampleDeadband {
+    /// Weber fraction `k` with the default floors and heartbeat.
+    #[must_use]
+    pub fn with_weber_fraction(weber_fraction: f64) -> Self {
+        Self {
+            weber_fraction,
+            position_floor_m: default_position_floor_m(),
+            velocity_floor_m_s: default_velocity_floor_m_s(),
+            force_floor_n: default_force_floor_n(),
+            max_interval_s: default_max_interval_s(),
+        }
+    }
+
+    fn gate(&self) -> Result<DeadbandGate, SimError> {
+        let floors = [
+            self.position_floor_m,
+            self.velocity_floor_m_s,
+            self.force_floor_n,
+        ];
+        let heartbeat_ok = self.max_interval_s.is_finite() && self.max_interval_s > 0.0;
+        if !(heartbeat_ok && floors.iter().all(|f| f.is_finite() && *f > 0.0)) {
+            return Err(SimError::Deadband(DeadbandError::Floor));
+        }
+        // Each channel in units of its floor: one Weber fraction, one floor of 1.
+        let params = DeadbandParams {
+            weber_fraction: self.weber_fraction,
+            floor: 1.0,
+            max_interval_ns: (self.max_interval_s * 1e9) as u64,
+        };
+        Ok(DeadbandGate {
+            encoder: DeadbandEncoder::new(params, 3, Reconstruction::ZeroOrderHold)?,
+            floors,
+        })
+    }
+}
+
+fn first(a: &protocol::Axes) -> f64 {
+    a.as_slice().first().copied().unwrap_or(0.0)
+}
+
+/// A station's deadband encoder over its sample's position, velocity and force.
+#[derive(Debug, Clone, Copy)]
+struct DeadbandGate {
+    encoder: DeadbandEncoder,
+    floors: [f64; 3],
+}
+
+impl DeadbandGate {
+    fn should_send(&mut self, s: &Sample) -> bool {
+        let values = [
+            first(&s.position) / self.floors[0],
+            first(&s.velocity) / self.floors[1],
+            first(&s.force) / self.floors[2],
+        ];
+        self.encoder.should_send(&values, s.sender_time_ns)
+    }
 }
 
 /// What a trial measured (module docs).
@@ -74,6 +190,30 @@ pub struct TrialMetrics {
     pub slave_safe_hold_s: f64,
     /// Samples each side received (after impairment).
     pub samples_delivered: u64,
+    /// Samples sent per second, mean of both directions.
+    pub packets_per_s: f64,
+    /// Fraction of periods that sent no sample (the deadband's saving).
+    pub packet_reduction: f64,
+    /// RMS of `f_m(t) + β f_s(t − τ_f)` at the best lag (N).
+    pub force_rms_error_aligned_n: f64,
+    /// That over the RMS of `β f_s`.
+    pub force_rms_error_normalised: f64,
+    /// Largest `|f_m|`: what the operator pushes (N).
+    pub peak_operator_force_n: f64,
+    /// Lowest passivity observer of either port (J).
+    pub passivity_min_j: f64,
+    /// Time either port's observer was below zero (s).
+    pub passivity_below_zero_s: f64,
+    /// Energy the passivity controllers dissipated (J).
+    pub damping_energy_j: f64,
+    /// Largest damping a passivity controller applied (N·s/m).
+    pub peak_damping_n_s_m: f64,
+    /// Stiffness the operator felt in contact (N/m), if the task makes contact.
+    pub transmitted_stiffness_n_per_m: Option<f64>,
+    /// The environment's stiffness the slave met (N/m), likewise.
+    pub environment_stiffness_n_per_m: Option<f64>,
+    /// The transmitted stiffness over the transparent `β k_e / α`.
+    pub stiffness_ratio: Option<f64>,
     /// Simulated time (s).
     pub simulated_s: f64,
     /// Wall-clock time the simulation took (s).
@@ -89,6 +229,9 @@ pub enum SimError {
     /// The impairment profile was refused.
     #[error("impairment: {0}")]
     Impairment(#[from] protocol::impair::ProfileError),
+    /// The deadband was refused.
+    #[error("deadband: {0}")]
+    Deadband(#[from] DeadbandError),
     /// A duration that cannot be run.
     #[error("`{field}` must be positive and finite, got {value}")]
     Duration {
@@ -105,6 +248,8 @@ struct Station<D, L> {
     link: L,
     received: Message,
     delivered: u64,
+    deadband: Option<DeadbandGate>,
+    sent: u64,
 }
 
 impl<D: Device, L: Link> Station<D, L> {
@@ -120,10 +265,45 @@ impl<D: Device, L: Link> Station<D, L> {
             }
         }
         let out = self.core.step(now_s, newest.as_ref(), false);
-        if let Ok(frame) = Frame::encode(1, &Message::Sample(out.sample)) {
+        let send = self
+            .deadband
+            .as_mut()
+            .is_none_or(|gate| gate.should_send(&out.sample));
+        if send && let Ok(frame) = Frame::encode(1, &Message::Sample(out.sample)) {
             let _ = self.link.send_sample(&frame);
+            self.sent += 1;
         }
         out
+    }
+}
+
+/// What the passivity observers and controllers did over the analysed window.
+#[derive(Debug, Clone, Copy)]
+struct PassivityStats {
+    min_j: f64,
+    below_zero_s: f64,
+    damping_energy_j: f64,
+    peak_damping_n_s_m: f64,
+}
+
+impl Default for PassivityStats {
+    fn default() -> Self {
+        Self {
+            min_j: f64::INFINITY,
+            below_zero_s: 0.0,
+            damping_energy_j: 0.0,
+            peak_damping_n_s_m: 0.0,
+        }
+    }
+}
+
+impl PassivityStats {
+    /// One station's period of `dt` seconds.
+    fn add(&mut self, out: &crate::core::PeriodOutput, dt: f64) {
+        let p = &out.passivity;
+        self.min_j = self.min_j.min(p.observer_j);
+        self.damping_energy_j += (p.force_n * out.local.velocity_m_s[0]).abs() * dt;
+        self.peak_damping_n_s_m = self.peak_damping_n_s_m.max(p.damping_n_s_m);
     }
 }
 
@@ -164,12 +344,16 @@ pub fn run(trial: &VirtualTrial) -> Result<TrialMetrics, SimError> {
         link: Impaired::new(a, clock.clone(), profile(trial.seed))?,
         received: empty_message(),
         delivered: 0,
+        deadband: trial.deadband.map(|d| d.gate()).transpose()?,
+        sent: 0,
     };
     let mut slave = Station {
         core: slave_core,
         link: Impaired::new(b, clock.clone(), profile(trial.seed.wrapping_add(1)))?,
         received: empty_message(),
         delivered: 0,
+        deadband: trial.deadband.map(|d| d.gate()).transpose()?,
+        sent: 0,
     };
     master.core.supervisor().start();
     slave.core.supervisor().start();
@@ -180,6 +364,7 @@ pub fn run(trial: &VirtualTrial) -> Result<TrialMetrics, SimError> {
     let mut slave_safe_hold_s = 0.0;
     let mut finite = true;
     let (mut master_state, mut slave_state) = (SafetyState::Idle, SafetyState::Idle);
+    let mut passivity = PassivityStats::default();
     for k in 0..steps {
         let now_s = k as f64 * dt;
         clock.set_ns((now_s * 1e9).round() as u64);
@@ -198,15 +383,28 @@ pub fn run(trial: &VirtualTrial) -> Result<TrialMetrics, SimError> {
         let q_s = slave.core.device().true_position_m();
         let contact = slave.core.device().contact_force_n();
         finite &= q_m.is_finite() && q_s.is_finite() && contact.is_finite();
-        if k % 10 == 0 && now_s >= trial.settle_s {
-            series.push(
-                q_m,
-                q_s,
-                m.local.force_n[0] + scaling.beta * s.local.force_n[0],
-                contact,
-            );
+        if now_s >= trial.settle_s {
+            passivity.add(&m, dt);
+            passivity.add(&s, dt);
+            passivity.below_zero_s +=
+                if m.passivity.observer_j < 0.0 || s.passivity.observer_j < 0.0 {
+                    dt
+                } else {
+                    0.0
+                };
+            if k % 10 == 0 {
+                series.push(
+                    q_m,
+                    q_s,
+                    m.local.force_n[0],
+                    scaling.beta * s.local.force_n[0],
+                    contact,
+                );
+            }
         }
     }
+    let simulated_s = steps as f64 * dt;
+    let sent = (master.sent + slave.sent) as f64 / 2.0;
     let metrics = series.metrics(scaling.alpha, 1e-3);
     let stable = finite && first_fault_s.is_none() && metrics.growth_ok;
     Ok(TrialMetrics {
@@ -225,7 +423,27 @@ pub fn run(trial: &VirtualTrial) -> Result<TrialMetrics, SimError> {
         first_fault_s,
         slave_safe_hold_s,
         samples_delivered: master.delivered.min(slave.delivered),
-        simulated_s: steps as f64 * dt,
+        packets_per_s: sent / simulated_s,
+        packet_reduction: if steps == 0 {
+            0.0
+        } else {
+            1.0 - sent / steps as f64
+        },
+        force_rms_error_aligned_n: metrics.force_rms_aligned_n,
+        force_rms_error_normalised: metrics.force_rms_normalised,
+        peak_operator_force_n: metrics.peak_operator_force_n,
+        passivity_min_j: if passivity.min_j.is_finite() {
+            passivity.min_j
+        } else {
+            0.0
+        },
+        passivity_below_zero_s: passivity.below_zero_s,
+        damping_energy_j: passivity.damping_energy_j,
+        peak_damping_n_s_m: passivity.peak_damping_n_s_m,
+        transmitted_stiffness_n_per_m: metrics.transmitted_stiffness_n_per_m,
+        environment_stiffness_n_per_m: metrics.environment_stiffness_n_per_m,
+        stiffness_ratio: metrics.stiffness_ratio(scaling.alpha, scaling.beta),
+        simulated_s,
         wall_s: wall.elapsed().as_secs_f64(),
     })
 }

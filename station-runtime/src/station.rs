@@ -124,7 +124,7 @@ pub struct StationArgs {
     /// Overrides the scenario's duration (s).
     #[arg(long)]
     pub seconds: Option<f64>,
-    /// Overrides the scenario's compensation: none | cdob.
+    /// Overrides the scenario's compensation: none | cdob | tdpa | wave.
     #[arg(long)]
     pub compensation: Option<String>,
     /// Overrides the scenario's impairment (injected on this station's receiving side).
@@ -155,6 +155,11 @@ impl StationArgs {
                 .with_context(|| format!("loading the scenario {}", path.display()))?,
             None => Scenario::from_toml("instrument = \"forceps\"\nenvironment = \"soft\"\n")?,
         };
+        if s.deadband.is_some() {
+            bail!(
+                "the scenario's `deadband` runs in virtual-time trials (telehaptic-sim) only: the stations send every period"
+            );
+        }
         if let Some(c) = &self.compensation {
             s.compensation = Compensation::from_name(c).map_err(anyhow::Error::msg)?;
         }
@@ -512,7 +517,14 @@ mod tests {
 
     #[test]
     fn every_shipped_scenario_and_station_config_loads() {
-        let scenarios = deploy("scenarios");
+        // The evaluation matrices beside them are checked in the evaluation crate.
+        let scenarios: Vec<_> = deploy("scenarios")
+            .into_iter()
+            .filter(|p| {
+                !p.file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with("matrix"))
+            })
+            .collect();
         assert!(scenarios.len() >= 6, "{scenarios:?}");
         for path in scenarios {
             let s =

@@ -21,6 +21,7 @@ fn trial(environment: RigEnvironment, impairment: &str, seconds: f64, seed: u64)
         seconds,
         settle_s: 1.0,
         seed,
+        deadband: None,
     }
 }
 

@@ -151,7 +151,11 @@ fn read_matrix(path: &std::path::Path) -> Result<evaluation::matrix::Matrix> {
         .with_context(|| format!("the matrix {}", path.display()))
 }
 
-fn eval(matrix_path: &std::path::Path, out: &std::path::Path, threads: Option<usize>) -> Result<()> {
+fn eval(
+    matrix_path: &std::path::Path,
+    out: &std::path::Path,
+    threads: Option<usize>,
+) -> Result<()> {
     let matrix = read_matrix(matrix_path)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let threads = threads
@@ -193,44 +197,43 @@ fn eval(matrix_path: &std::path::Path, out: &std::path::Path, threads: Option<us
 }
 
 fn main() -> Result<()> {
-    let (scenario, compensation, impair, deadband_percent, seed, seconds, json) = match Cli::parse()
-        .command
-    {
-        Command::Run {
-            scenario,
-            compensation,
-            impair,
-            deadband_percent,
-            seed,
-            seconds,
-            json,
-        } => (
-            scenario,
-            compensation,
-            impair,
-            deadband_percent,
-            seed,
-            seconds,
-            json,
-        ),
-        Command::LiveMetrics {
-            master,
-            slave,
-            settle_s,
-            json,
-        } => return live_metrics(&master, &slave, settle_s, json),
-        Command::Eval {
-            matrix,
-            out,
-            threads,
-        } => return eval(&matrix, &out, threads),
-        Command::CellScenario { matrix, cell } => {
-            let m = read_matrix(&matrix)?;
-            let c = m.cell_named(&cell)?;
-            print!("{}", m.scenario_toml(&c)?);
-            return Ok(());
-        }
-    };
+    let (scenario, compensation, impair, deadband_percent, seed, seconds, json) =
+        match Cli::parse().command {
+            Command::Run {
+                scenario,
+                compensation,
+                impair,
+                deadband_percent,
+                seed,
+                seconds,
+                json,
+            } => (
+                scenario,
+                compensation,
+                impair,
+                deadband_percent,
+                seed,
+                seconds,
+                json,
+            ),
+            Command::LiveMetrics {
+                master,
+                slave,
+                settle_s,
+                json,
+            } => return live_metrics(&master, &slave, settle_s, json),
+            Command::Eval {
+                matrix,
+                out,
+                threads,
+            } => return eval(&matrix, &out, threads),
+            Command::CellScenario { matrix, cell } => {
+                let m = read_matrix(&matrix)?;
+                let c = m.cell_named(&cell)?;
+                print!("{}", m.scenario_toml(&c)?);
+                return Ok(());
+            }
+        };
     let mut s = match &scenario {
         Some(path) => Scenario::from_file(path)
             .with_context(|| format!("loading the scenario {}", path.display()))?,

@@ -1,0 +1,79 @@
+#!/usr/bin/env bash
+# Live confirmation of evaluation cells: each chosen cell of a matrix runs as a live
+# two-process trial on this machine (the slave and the master as separate processes over Zenoh
+# in peer mode on loopback, the cell's network profile injected by each station on its
+# receiving side), its tracking metrics are computed from the two recordings the way the
+# virtual-time cells compute theirs (`telehaptic-sim live-metrics`), and a table of live beside
+# virtual figures is appended to DIR/report.md (and DIR/live.csv).
+#
+#   bash deploy/live-confirm.sh MATRIX.toml DIR TASK/PROFILE/METHOD/SEED ...
+#
+# DIR is a directory `telehaptic-sim eval --matrix MATRIX.toml --out DIR` wrote. Default cells:
+# the soft grasp at 10 and 100 ms one way with none and cdob. Cells with a deadband run in
+# virtual time only (the stations send every period) and are refused.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+[ $# -ge 2 ] || { sed -n '2,14p' "$0" >&2; exit 2; }
+matrix=$1
+out=$2
+shift 2
+cells=("$@")
+[ ${#cells[@]} -gt 0 ] || cells=(forceps-soft/C10/none/1 forceps-soft/C10/cdob/1 forceps-soft/C100/none/1 forceps-soft/C100/cdob/1)
+[ -f "$out/cells.csv" ] || { echo "no $out/cells.csv: run telehaptic-sim eval --matrix $matrix --out $out first" >&2; exit 1; }
+echo "building the stations and telehaptic-sim (release) ..." >&2
+cargo build --release --quiet -p slave-station -p master-station -p evaluation \
+  --bin telehaptic-sim --bin slave-station --bin master-station
+work=$(mktemp -d)
+cleanup() { [ -n "${slave_pid:-}" ] && kill "$slave_pid" 2>/dev/null || true; rm -rf "$work"; }
+trap cleanup EXIT
+live_csv="$out/live.csv"
+echo "cell,position_rms_error_aligned_m,motion_amplitude_m,force_rms_error_n,force_rms_aligned_n,force_rms_normalised,peak_operator_force_n" >"$live_csv"
+n=0
+for cell in "${cells[@]}"; do
+  n=$((n + 1))
+  scenario="$work/cell-$n.toml"
+  ./target/release/telehaptic-sim cell-scenario --matrix "$matrix" --cell "$cell" >"$scenario"
+  seconds=$(sed -n 's/^seconds *= *\([0-9.]*\).*/\1/p' "$scenario" | head -n 1)
+  trial="confirm-$n-$(date +%Y%m%d-%H%M%S)"
+  dir="$work/$trial"
+  echo "[$n/${#cells[@]}] $cell: live, ${seconds} s" >&2
+  ./target/release/slave-station --scenario "$scenario" --trial "$trial" --record-dir "$dir" \
+    --seconds "$(awk -v s="$seconds" 'BEGIN { print s + 1 }')" >"$work/slave.log" 2>&1 &
+  slave_pid=$!
+  sleep 0.5
+  ./target/release/master-station --scenario "$scenario" --trial "$trial" --record-dir "$dir" \
+    --seconds "$seconds" >"$work/master.log" 2>&1
+  wait "$slave_pid"
+  slave_pid=
+  ./target/release/telehaptic-sim live-metrics --json \
+    --master "$(ls "$dir"/*-master-*.mcap)" --slave "$(ls "$dir"/*-slave-*.mcap)" >"$work/metrics.json"
+  python3 - "$cell" "$work/metrics.json" >>"$live_csv" <<'PY'
+import json, sys
+m = json.load(open(sys.argv[2]))
+print(",".join([sys.argv[1]] + [str(m[k]) for k in (
+    "aligned_rms_m", "amplitude_m", "force_rms_n", "force_rms_aligned_n",
+    "force_rms_normalised", "peak_operator_force_n")]))
+PY
+done
+python3 - "$out" <<'PY'
+import csv, sys
+out = sys.argv[1]
+cells = {f"{r['task']}/{r['profile']}/{r['method']}/{r['seed']}": r
+         for r in csv.DictReader(open(f"{out}/cells.csv"))}
+rows = ["", "## Live confirmation", "",
+        "The same cells as live two-process trials on loopback (`deploy/live-confirm.sh`; the "
+        "profile injected by each station on its receiving side); metrics from the two "
+        "recordings, after 1 s engaged.", "",
+        "| cell | aligned position error: virtual / live | normalised force error: virtual / live |",
+        "|---|---|---|"]
+for r in csv.DictReader(open(f"{out}/live.csv")):
+    v = cells.get(r["cell"])
+    pct = lambda e, a: 100 * float(e) / max(float(a), 1e-12)
+    live = f"{pct(r['position_rms_error_aligned_m'], r['motion_amplitude_m']):.1f} %"
+    virt = f"{pct(v['position_rms_error_aligned_m'], v['motion_amplitude_m']):.1f} %" if v else "–"
+    fv = f"{float(v['force_rms_error_normalised']):.2f}" if v else "–"
+    rows.append(f"| {r['cell']} | {virt} / {live} | {fv} / {float(r['force_rms_normalised']):.2f} |")
+with open(f"{out}/report.md", "a") as f:
+    f.write("\n".join(rows) + "\n")
+print("\n".join(rows))
+PY

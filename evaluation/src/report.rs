@@ -1,0 +1,600 @@
+//! What a matrix run writes: `cells.csv` (one row per cell, deterministic for the matrix and
+//! its seeds), `report.md` (the headline answers computed from the cells, then a table per
+//! task) and SVG plots of tracking against one-way delay.
+//!
+//! The headline answers are computed, not written: each states what the cells show and, where
+//! the literature leads one to expect something else, says that it differs. Why it differs is
+//! for the reader of the numbers (`docs/evaluation.md` discusses the default matrix's).
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+use control_core::rig::{Instrument, RigEnvironment};
+use protocol::impair::Loss;
+use station_runtime::sim::TrialMetrics;
+use station_runtime::supervisor::SafetyState;
+
+use crate::matrix::{CellResult, Matrix, MatrixError};
+
+/// Writing the report failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// A file could not be written.
+    #[error("writing {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The CSV could not be written.
+    #[error("cells.csv: {0}")]
+    Csv(#[from] csv::Error),
+    /// A plot could not be drawn.
+    #[error("plot {path}: {reason}")]
+    Plot {
+        /// The file.
+        path: String,
+        /// Why.
+        reason: String,
+    },
+    /// The matrix itself.
+    #[error(transparent)]
+    Matrix(#[from] MatrixError),
+}
+
+/// The columns of `cells.csv`, in order.
+pub const CSV_HEADER: [&str; 26] = [
+    "method",
+    "profile",
+    "task",
+    "seed",
+    "stable",
+    "verdict",
+    "first_fault_s",
+    "position_rms_error_m",
+    "position_rms_error_aligned_m",
+    "alignment_delay_s",
+    "motion_amplitude_m",
+    "force_rms_error_n",
+    "force_rms_error_aligned_n",
+    "force_rms_error_normalised",
+    "peak_operator_force_n",
+    "peak_tip_force_n",
+    "passivity_min_j",
+    "passivity_below_zero_s",
+    "damping_energy_j",
+    "peak_damping_n_s_m",
+    "packets_per_s",
+    "packet_reduction",
+    "transmitted_stiffness_n_per_m",
+    "environment_stiffness_n_per_m",
+    "stiffness_ratio",
+    "slave_safe_hold_s",
+];
+
+/// `stable`, or what ended the trial: which station faulted and why, or a growing error.
+#[must_use]
+pub fn verdict(m: &TrialMetrics) -> String {
+    if m.stable {
+        return "stable".into();
+    }
+    for (who, state, reason) in [
+        ("master", m.master_state, m.master_reason),
+        ("slave", m.slave_state, m.slave_reason),
+    ] {
+        if state == SafetyState::Faulted {
+            return format!("{who} {}", reason.map_or("fault", |r| r.as_str()));
+        }
+    }
+    "diverging".into()
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map(|v| v.to_string()).unwrap_or_default()
+}
+
+/// Writes `cells.csv` to `out`.
+///
+/// # Errors
+/// [`ReportError`].
+pub fn write_csv(matrix: &Matrix, results: &[CellResult], out: &Path) -> Result<(), ReportError> {
+    let mut w = csv::Writer::from_path(out)?;
+    w.write_record(CSV_HEADER)?;
+    for r in results {
+        let m = &r.metrics;
+        w.write_record([
+            matrix.methods[r.cell.method].name.clone(),
+            matrix.profiles[r.cell.profile].id.clone(),
+            matrix.tasks[r.cell.task].id.clone(),
+            r.cell.seed.to_string(),
+            m.stable.to_string(),
+            verdict(m),
+            opt(m.first_fault_s),
+            m.position_rms_error_m.to_string(),
+            m.position_rms_error_aligned_m.to_string(),
+            m.alignment_delay_s.to_string(),
+            m.motion_amplitude_m.to_string(),
+            m.force_rms_error_n.to_string(),
+            m.force_rms_error_aligned_n.to_string(),
+            m.force_rms_error_normalised.to_string(),
+            m.peak_operator_force_n.to_string(),
+            m.peak_tip_force_n.to_string(),
+            m.passivity_min_j.to_string(),
+            m.passivity_below_zero_s.to_string(),
+            m.damping_energy_j.to_string(),
+            m.peak_damping_n_s_m.to_string(),
+            m.packets_per_s.to_string(),
+            m.packet_reduction.to_string(),
+            opt(m.transmitted_stiffness_n_per_m),
+            opt(m.environment_stiffness_n_per_m),
+            opt(m.stiffness_ratio),
+            m.slave_safe_hold_s.to_string(),
+        ])?;
+    }
+    w.flush().map_err(|source| ReportError::Io {
+        path: out.display().to_string(),
+        source,
+    })?;
+    Ok(())
+}
+
+/// Mean over the seeds of one (task, profile, method).
+#[derive(Debug, Clone, Copy, Default)]
+struct Summary {
+    runs: usize,
+    stable: usize,
+    position_pct: f64,
+    force_normalised: f64,
+    force_aligned_n: f64,
+    packet_reduction: f64,
+    packets_per_s: f64,
+    below_zero_s: f64,
+    stiffness_ratio: Option<f64>,
+}
+
+impl Summary {
+    fn all_stable(&self) -> bool {
+        self.runs > 0 && self.stable == self.runs
+    }
+}
+
+/// The summaries by (task, profile, method) index.
+fn summaries(results: &[CellResult]) -> BTreeMap<(usize, usize, usize), Summary> {
+    let mut out: BTreeMap<(usize, usize, usize), Summary> = BTreeMap::new();
+    for r in results {
+        let m = &r.metrics;
+        let s = out
+            .entry((r.cell.task, r.cell.profile, r.cell.method))
+            .or_default();
+        s.runs += 1;
+        s.stable += usize::from(m.stable);
+        s.position_pct += 100.0 * m.position_rms_error_aligned_m / m.motion_amplitude_m.max(1e-12);
+        s.force_normalised += m.force_rms_error_normalised;
+        s.force_aligned_n += m.force_rms_error_aligned_n;
+        s.packet_reduction += m.packet_reduction;
+        s.packets_per_s += m.packets_per_s;
+        s.below_zero_s += m.passivity_below_zero_s;
+        s.stiffness_ratio = match (s.stiffness_ratio, m.stiffness_ratio) {
+            (Some(a), Some(b)) => Some(a + b),
+            (None, b) => b,
+            (a, None) => a,
+        };
+    }
+    for s in out.values_mut() {
+        let n = s.runs as f64;
+        s.position_pct /= n;
+        s.force_normalised /= n;
+        s.force_aligned_n /= n;
+        s.packet_reduction /= n;
+        s.packets_per_s /= n;
+        s.below_zero_s /= n;
+        s.stiffness_ratio = s.stiffness_ratio.map(|r| r / n);
+    }
+    out
+}
+
+/// Writes `report.md` and the plots to `dir`; `command` is how the run was started and
+/// `wall_s` how long it took (the report's only figures that differ from run to run).
+///
+/// # Errors
+/// [`ReportError`].
+pub fn write_report(
+    matrix: &Matrix,
+    results: &[CellResult],
+    dir: &Path,
+    command: &str,
+    wall_s: f64,
+) -> Result<(), ReportError> {
+    let sums = summaries(results);
+    let mut md = String::new();
+    let _ = writeln!(md, "# Delay compensation: the evaluation matrix\n");
+    let _ = writeln!(
+        md,
+        "`{command}`: {} cells ({} tasks × {} profiles × {} methods × {} seeds), {} s of \
+         virtual time each, metrics after {} s; {:.0} s of wall time. Every cell is a \
+         virtual-time trial of the stations' own cores (`station_runtime::sim`); the per-cell \
+         figures are in `cells.csv`.\n",
+        results.len(),
+        matrix.tasks.len(),
+        matrix.profiles.len(),
+        matrix.methods.len(),
+        matrix.seeds.len(),
+        matrix.seconds,
+        matrix.settle_s,
+        wall_s
+    );
+    md.push_str("## What the matrix answers\n\n");
+    answers(matrix, &sums, &mut md)?;
+    md.push_str("\n## Per task\n\n");
+    md.push_str(
+        "Each entry: the aligned position error as % of the motion amplitude / the normalised \
+         aligned force error, mean over the seeds; `✗ n/m` when only n of m seeds were \
+         stable.\n\n",
+    );
+    for (t, task) in matrix.tasks.iter().enumerate() {
+        let _ = writeln!(md, "### {}\n", task.id);
+        let _ = write!(md, "| method |");
+        for p in &matrix.profiles {
+            let _ = write!(md, " {} |", p.id);
+        }
+        md.push('\n');
+        md.push_str(&"|---".repeat(matrix.profiles.len() + 1));
+        md.push_str("|\n");
+        for (mi, method) in matrix.methods.iter().enumerate() {
+            let _ = write!(md, "| {} |", method.name);
+            for p in 0..matrix.profiles.len() {
+                let s = sums.get(&(t, p, mi)).copied().unwrap_or_default();
+                let mark = if s.all_stable() {
+                    String::new()
+                } else {
+                    format!(" ✗ {}/{}", s.stable, s.runs)
+                };
+                let _ = write!(
+                    md,
+                    " {:.1} % / {:.2}{mark} |",
+                    s.position_pct, s.force_normalised
+                );
+            }
+            md.push('\n');
+        }
+        md.push('\n');
+        if let Some(plot) = plot_delay_sweep(matrix, &sums, t, dir)? {
+            let _ = writeln!(md, "![{} against one-way delay]({plot})\n", task.id);
+        }
+    }
+    let path = dir.join("report.md");
+    std::fs::write(&path, md).map_err(|source| ReportError::Io {
+        path: path.display().to_string(),
+        source,
+    })
+}
+
+/// The constant-delay profiles, by delay: `(delay_ms, profile index)`.
+fn delay_sweep(matrix: &Matrix) -> Result<Vec<(f64, usize)>, MatrixError> {
+    let mut out = Vec::new();
+    for (i, p) in matrix.profiles.iter().enumerate() {
+        if let Some(d) = p.constant_delay_ms()? {
+            out.push((d, i));
+        }
+    }
+    out.sort_by(|a, b| a.0.total_cmp(&b.0));
+    Ok(out)
+}
+
+/// The methods without a deadband.
+fn plain_methods(matrix: &Matrix) -> Vec<usize> {
+    (0..matrix.methods.len())
+        .filter(|&m| matrix.methods[m].deadband.is_none())
+        .collect()
+}
+
+fn answers(
+    matrix: &Matrix,
+    sums: &BTreeMap<(usize, usize, usize), Summary>,
+    md: &mut String,
+) -> Result<(), MatrixError> {
+    let sweep = delay_sweep(matrix)?;
+    let method = |name: &str| matrix.methods.iter().position(|m| m.name == name);
+    // 1. Where `none` loses stability on the forceps.
+    md.push_str("**Where `none` loses stability on the forceps** (constant one-way delay):\n\n");
+    let forceps: Vec<usize> = (0..matrix.tasks.len())
+        .filter(|&t| {
+            matrix.tasks[t].instrument == Instrument::Forceps
+                && matrix.tasks[t].environment != RigEnvironment::Free
+                && matrix.tasks[t].extra_impairment.is_empty()
+        })
+        .collect();
+    match method("none") {
+        Some(none) if !sweep.is_empty() && !forceps.is_empty() => {
+            for &t in &forceps {
+                let first_unstable = sweep.iter().find(|(_, p)| {
+                    sums.get(&(t, *p, none))
+                        .is_some_and(|s| !s.all_stable())
+                });
+                let stable_below = sweep
+                    .iter()
+                    .take_while(|(_, p)| sums.get(&(t, *p, none)).is_some_and(Summary::all_stable))
+                    .last();
+                let _ = match (first_unstable, stable_below) {
+                    (Some((d, _)), Some((s, _))) => writeln!(
+                        md,
+                        "- {}: stable up to {s} ms, unstable from {d} ms.",
+                        matrix.tasks[t].id
+                    ),
+                    (Some((d, _)), None) => writeln!(
+                        md,
+                        "- {}: unstable already at {d} ms, the smallest delay tested.",
+                        matrix.tasks[t].id
+                    ),
+                    (None, _) => writeln!(
+                        md,
+                        "- {}: stable at every delay tested (up to {} ms).",
+                        matrix.tasks[t].id,
+                        sweep.last().map_or(0.0, |d| d.0)
+                    ),
+                };
+            }
+        }
+        _ => md.push_str("- not answered: the matrix needs `none`, constant-delay profiles and a forceps contact task.\n"),
+    }
+    // 2. The most transparent method at 10, 50 and 100 ms.
+    md.push_str(
+        "\n**Most transparent** (lowest mean aligned position error over the contact tasks, \
+         among methods stable in every cell there; the normalised force error beside it):\n\n",
+    );
+    let contact: Vec<usize> = (0..matrix.tasks.len())
+        .filter(|&t| {
+            matrix.tasks[t].environment != RigEnvironment::Free
+                && matrix.tasks[t].extra_impairment.is_empty()
+        })
+        .collect();
+    let mut best_at = BTreeMap::new();
+    for want in [10.0, 50.0, 100.0] {
+        let Some(&(_, p)) = sweep.iter().find(|(d, _)| (*d - want).abs() < 1e-9) else {
+            let _ = writeln!(md, "- {want} ms: not in the matrix.");
+            continue;
+        };
+        let mut ranked: Vec<(f64, f64, usize)> = plain_methods(matrix)
+            .into_iter()
+            .filter_map(|m| {
+                let s: Vec<Summary> = contact
+                    .iter()
+                    .filter_map(|&t| sums.get(&(t, p, m)).copied())
+                    .collect();
+                (!s.is_empty() && s.iter().all(Summary::all_stable)).then(|| {
+                    let n = s.len() as f64;
+                    (
+                        s.iter().map(|s| s.position_pct).sum::<f64>() / n,
+                        s.iter().map(|s| s.force_normalised).sum::<f64>() / n,
+                        m,
+                    )
+                })
+            })
+            .collect();
+        ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let list = ranked
+            .iter()
+            .map(|(pos, f, m)| format!("`{}` {pos:.1} % / {f:.2}", matrix.methods[*m].name))
+            .collect::<Vec<_>>()
+            .join(", ");
+        let _ = writeln!(
+            md,
+            "- {want} ms: {}",
+            if list.is_empty() {
+                "no method stable".into()
+            } else {
+                list
+            }
+        );
+        if let Some(&(_, _, m)) = ranked.first() {
+            best_at.insert(want as u32, matrix.methods[m].base_name().to_owned());
+        }
+    }
+    // 3. Stable at 400 ms one way with 5 % loss.
+    md.push_str("\n**Stable at 400 ms one way with 5 % loss**:\n\n");
+    let s400: Vec<usize> = matrix
+        .profiles
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| {
+            p.parsed().is_ok_and(|i| {
+                (i.delay_ms - 400.0).abs() < 1e-9
+                    && matches!(i.loss, Loss::Bernoulli { probability } if (probability - 0.05).abs() < 1e-9)
+            })
+        })
+        .map(|(i, _)| i)
+        .collect();
+    let mut passive_at_400 = Vec::new();
+    if s400.is_empty() {
+        md.push_str("- not answered: no profile with delay=400ms,loss=5% in the matrix.\n");
+    }
+    for &p in &s400 {
+        for m in plain_methods(matrix) {
+            let cells: Vec<Summary> = (0..matrix.tasks.len())
+                .filter_map(|t| sums.get(&(t, p, m)).copied())
+                .collect();
+            let stable = cells.iter().filter(|s| s.all_stable()).count();
+            let below: f64 =
+                cells.iter().map(|s| s.below_zero_s).sum::<f64>() / cells.len().max(1) as f64;
+            let _ = writeln!(
+                md,
+                "- `{}` on {}: stable on {stable} of {} tasks; passivity observer below zero {below:.2} s on average.",
+                matrix.methods[m].name,
+                matrix.profiles[p].id,
+                cells.len()
+            );
+            if stable == cells.len() && !cells.is_empty() {
+                passive_at_400.push(matrix.methods[m].base_name().to_owned());
+            }
+        }
+    }
+    // 4. What the deadband saves and costs.
+    md.push_str("\n**Perceptual deadband, k = 10 %** (against the same method without it, over every task and profile):\n\n");
+    let mut any_db = false;
+    for (mi, m) in matrix.methods.iter().enumerate() {
+        if (m.weber_fraction() - 0.1).abs() > 1e-9 {
+            continue;
+        }
+        let Some(base) = method(m.base_name()) else {
+            continue;
+        };
+        any_db = true;
+        let (mut reduction, mut ratio, mut n) = (0.0, 0.0, 0);
+        for t in 0..matrix.tasks.len() {
+            for p in 0..matrix.profiles.len() {
+                if let (Some(d), Some(b)) = (sums.get(&(t, p, mi)), sums.get(&(t, p, base))) {
+                    reduction += d.packet_reduction;
+                    ratio += d.force_aligned_n / b.force_aligned_n.max(1e-9);
+                    n += 1;
+                }
+            }
+        }
+        if n > 0 {
+            let (reduction, ratio) = (100.0 * reduction / f64::from(n), ratio / f64::from(n));
+            let _ = writeln!(
+                md,
+                "- `{}`: {reduction:.1} % fewer packets (goal ≥ 85 %: {}), aligned force error {ratio:.2}× that of `{}` (goal ≤ 2×: {}).",
+                m.name,
+                if reduction >= 85.0 { "met" } else { "missed" },
+                m.base_name(),
+                if ratio <= 2.0 { "met" } else { "missed" }
+            );
+        }
+    }
+    if !any_db {
+        md.push_str("- not answered: no method with `+db10` and its base method in the matrix.\n");
+    }
+    // 5. Against the literature.
+    md.push_str("\n**Against the literature** (research note: CDOB most transparent at small and moderate delay; TDPA and wave variables passive at large delay):\n\n");
+    for want in [10_u32, 50] {
+        match best_at.get(&want) {
+            Some(best) if best == "cdob" => {
+                let _ = writeln!(md, "- at {want} ms `cdob` is the most transparent: agrees.");
+            }
+            Some(best) => {
+                let _ = writeln!(
+                    md,
+                    "- at {want} ms `{best}` is the most transparent, not `cdob`: **differs**."
+                );
+            }
+            None => {}
+        }
+    }
+    if !s400.is_empty() {
+        let tdpa = passive_at_400.iter().any(|m| m == "tdpa");
+        let _ = writeln!(
+            md,
+            "- at 400 ms with 5 % loss `tdpa` {}: {}.",
+            if tdpa {
+                "is stable on every task"
+            } else {
+                "is not stable on every task"
+            },
+            if tdpa { "agrees" } else { "**differs**" }
+        );
+    }
+    Ok(())
+}
+
+/// Colours of the plot lines, one per method.
+const COLOURS: [(u8, u8, u8); 8] = [
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (127, 127, 127),
+];
+
+/// The aligned position error against one-way delay for task `t`, one line per method, over
+/// the constant-delay profiles; `plots/<task>-delay.svg` relative to `dir`, or `None` with fewer
+/// than two such profiles.
+fn plot_delay_sweep(
+    matrix: &Matrix,
+    sums: &BTreeMap<(usize, usize, usize), Summary>,
+    t: usize,
+    dir: &Path,
+) -> Result<Option<String>, ReportError> {
+    use plotters::prelude::*;
+    let sweep = delay_sweep(matrix)?;
+    if sweep.len() < 2 {
+        return Ok(None);
+    }
+    let relative = format!("plots/{}-delay.svg", matrix.tasks[t].id);
+    let path = dir.join(&relative);
+    let plot_err = |e: &dyn std::fmt::Display| ReportError::Plot {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    };
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent).map_err(|source| ReportError::Io {
+            path: parent.display().to_string(),
+            source,
+        })?;
+    }
+    let lines: Vec<(String, Vec<(f64, f64)>)> = (0..matrix.methods.len())
+        .map(|m| {
+            let points = sweep
+                .iter()
+                .filter_map(|&(d, p)| sums.get(&(t, p, m)).map(|s| (d, s.position_pct)))
+                .filter(|(_, y)| y.is_finite())
+                .collect();
+            (matrix.methods[m].name.clone(), points)
+        })
+        .collect();
+    let x_max = sweep.last().map_or(1.0, |d| d.0).max(1.0);
+    let y_max = lines
+        .iter()
+        .flat_map(|(_, p)| p.iter().map(|q| q.1))
+        .fold(1.0_f64, f64::max)
+        * 1.1;
+    let root = SVGBackend::new(&path, (760, 440)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| plot_err(&e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!("{}: aligned position error", matrix.tasks[t].id),
+            ("sans-serif", 18),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(56)
+        .build_cartesian_2d(0.0..x_max, 0.0..y_max)
+        .map_err(|e| plot_err(&e))?;
+    chart
+        .configure_mesh()
+        .x_desc("one-way delay (ms)")
+        .y_desc("% of the motion amplitude")
+        .draw()
+        .map_err(|e| plot_err(&e))?;
+    for (i, (name, points)) in lines.into_iter().enumerate() {
+        let (r, g, b) = COLOURS[i % COLOURS.len()];
+        let colour = RGBColor(r, g, b);
+        chart
+            .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))
+            .map_err(|e| plot_err(&e))?
+            .label(name)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
+            });
+        chart
+            .draw_series(
+                points
+                    .into_iter()
+                    .map(|p| Circle::new(p, 3, colour.filled())),
+            )
+            .map_err(|e| plot_err(&e))?;
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperLeft)
+        .draw()
+        .map_err(|e| plot_err(&e))?;
+    root.present().map_err(|e| plot_err(&e))?;
+    Ok(Some(relative))
+}
