@@ -28,33 +28,37 @@ struct Cli {
     command: Command,
 }
 
+/// `telehaptic-sim run`'s options.
+#[derive(clap::Args)]
+struct RunArgs {
+    /// The scenario (TOML); without it, forceps against the soft object, no impairment.
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Overrides the scenario's compensation: none | cdob | tdpa | wave.
+    #[arg(long)]
+    compensation: Option<String>,
+    /// Overrides the scenario's impairment, e.g. "delay=50ms,jitter=5ms,loss=1%".
+    #[arg(long)]
+    impair: Option<String>,
+    /// Adds a perceptual deadband of this Weber fraction in percent (e.g. 10) to both
+    /// stations' samples.
+    #[arg(long)]
+    deadband_percent: Option<f64>,
+    /// Overrides the scenario's seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Overrides the scenario's duration (s).
+    #[arg(long)]
+    seconds: Option<f64>,
+    /// Prints JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Runs one trial and prints its metrics.
-    Run {
-        /// The scenario (TOML); without it, forceps against the soft object, no impairment.
-        #[arg(long)]
-        scenario: Option<PathBuf>,
-        /// Overrides the scenario's compensation: none | cdob | tdpa | wave.
-        #[arg(long)]
-        compensation: Option<String>,
-        /// Overrides the scenario's impairment, e.g. "delay=50ms,jitter=5ms,loss=1%".
-        #[arg(long)]
-        impair: Option<String>,
-        /// Adds a perceptual deadband of this Weber fraction in percent (e.g. 10) to both
-        /// stations' samples.
-        #[arg(long)]
-        deadband_percent: Option<f64>,
-        /// Overrides the scenario's seed.
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Overrides the scenario's duration (s).
-        #[arg(long)]
-        seconds: Option<f64>,
-        /// Prints JSON instead of a table.
-        #[arg(long)]
-        json: bool,
-    },
+    Run(RunArgs),
     /// Runs an evaluation matrix (methods × network profiles × tasks × seeds) in virtual time
     /// and writes DIR/report.md, DIR/cells.csv and DIR/plots/.
     Eval {
@@ -197,43 +201,34 @@ fn eval(
 }
 
 fn main() -> Result<()> {
-    let (scenario, compensation, impair, deadband_percent, seed, seconds, json) =
-        match Cli::parse().command {
-            Command::Run {
-                scenario,
-                compensation,
-                impair,
-                deadband_percent,
-                seed,
-                seconds,
-                json,
-            } => (
-                scenario,
-                compensation,
-                impair,
-                deadband_percent,
-                seed,
-                seconds,
-                json,
-            ),
-            Command::LiveMetrics {
-                master,
-                slave,
-                settle_s,
-                json,
-            } => return live_metrics(&master, &slave, settle_s, json),
-            Command::Eval {
-                matrix,
-                out,
-                threads,
-            } => return eval(&matrix, &out, threads),
-            Command::CellScenario { matrix, cell } => {
-                let m = read_matrix(&matrix)?;
-                let c = m.cell_named(&cell)?;
-                print!("{}", m.scenario_toml(&c)?);
-                return Ok(());
-            }
-        };
+    let RunArgs {
+        scenario,
+        compensation,
+        impair,
+        deadband_percent,
+        seed,
+        seconds,
+        json,
+    } = match Cli::parse().command {
+        Command::Run(args) => args,
+        Command::LiveMetrics {
+            master,
+            slave,
+            settle_s,
+            json,
+        } => return live_metrics(&master, &slave, settle_s, json),
+        Command::Eval {
+            matrix,
+            out,
+            threads,
+        } => return eval(&matrix, &out, threads),
+        Command::CellScenario { matrix, cell } => {
+            let m = read_matrix(&matrix)?;
+            let c = m.cell_named(&cell)?;
+            print!("{}", m.scenario_toml(&c)?);
+            return Ok(());
+        }
+    };
     let mut s = match &scenario {
         Some(path) => Scenario::from_file(path)
             .with_context(|| format!("loading the scenario {}", path.display()))?,
