@@ -891,6 +891,10 @@ impl<L: Link, C: Clock> Link for Impaired<L, C> {
         self.inner.send_sample(frame)
     }
 
+    fn send_samples(&mut self, frames: &[Frame]) -> Result<(), LinkError> {
+        self.inner.send_samples(frames)
+    }
+
     fn try_recv_sample(&mut self) -> Result<Option<Frame>, LinkError> {
         self.poll_arrivals()?;
         let frame = Self::pop_due(&mut self.samples, self.clock.now_ns());

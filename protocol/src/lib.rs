@@ -36,7 +36,10 @@ pub mod timing;
 #[cfg(feature = "zenoh")]
 pub mod zenoh_link;
 
-pub use link::{Frame, FrameReceiver, Link, LinkError};
+pub use link::{
+    BATCH_MAGIC, Frame, FrameReceiver, Link, LinkError, MAX_BATCH_BYTES, MAX_BATCH_FRAMES,
+    batch_frames, encode_batch,
+};
 pub use message::{
     Axes, ControlCommand, ControlMessage, DecodeError, EncodeError, Expect, Header, Heartbeat,
     Hello, MAX_DOF, MAX_FRAME_BYTES, Message, MessageKind, PROTOCOL_VERSION, RejectReason, Role,

@@ -45,7 +45,10 @@ use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 
 use crate::keyexpr::{PREFIX, StationKey, Stream, TrialName};
-use crate::link::{Frame, FrameQueue, FrameReceiver, Link, LinkError};
+use crate::link::{
+    Frame, FrameQueue, FrameReceiver, Link, LinkError, MAX_BATCH_BYTES, MAX_BATCH_FRAMES,
+    encode_batch,
+};
 use crate::message::Role;
 use crate::status::StationStatus;
 
@@ -325,6 +328,8 @@ pub struct ZenohLink {
     state: zenoh::pubsub::Publisher<'static>,
     control: zenoh::pubsub::Publisher<'static>,
     status_key: String,
+    /// The sample batch being sent, reused.
+    batch: Vec<u8>,
     samples: Arc<FrameQueue>,
     controls: Arc<FrameQueue>,
     commands: Arc<FrameQueue>,
@@ -366,14 +371,17 @@ impl ZenohLink {
             .express(true)
             .wait()
             .map_err(err)?;
+        // Control frames: 200 ms of a 10 kHz flood (about 1 MB), longer than the development
+        // VM's longest stall (100 ms, the host's CPU quota), so that a stalled link thread
+        // counts a garbage flood as refused rather than dropping it unseen.
         let (samples, controls) = (
             Arc::new(FrameQueue::new(64)),
-            Arc::new(FrameQueue::new(256)),
+            Arc::new(FrameQueue::new(2048)),
         );
         let (s, c) = (samples.clone(), controls.clone());
         let sample_sub = session
             .declare_subscriber(key(role.peer(), Stream::State))
-            .callback(move |sample| s.deliver(&sample.payload().to_bytes()))
+            .callback(move |sample| s.deliver_batch(&sample.payload().to_bytes()))
             .wait()
             .map_err(err)?;
         let commands = Arc::new(FrameQueue::new(16));
@@ -397,6 +405,7 @@ impl ZenohLink {
             .map_err(err)?;
         Ok(Self {
             status_key: key(role, Stream::Status),
+            batch: Vec::with_capacity(MAX_BATCH_BYTES),
             session,
             state,
             control,
@@ -430,10 +439,14 @@ impl ZenohLink {
 
 impl Link for ZenohLink {
     fn send_sample(&mut self, frame: &Frame) -> Result<(), LinkError> {
-        self.state
-            .put(frame.as_slice().to_vec())
-            .wait()
-            .map_err(transport)
+        self.send_samples(std::slice::from_ref(frame))
+    }
+
+    fn send_samples(&mut self, frames: &[Frame]) -> Result<(), LinkError> {
+        frames.chunks(MAX_BATCH_FRAMES).try_for_each(|chunk| {
+            encode_batch(chunk, &mut self.batch)?;
+            self.state.put(self.batch.clone()).wait().map_err(transport)
+        })
     }
 
     fn try_recv_sample(&mut self) -> Result<Option<Frame>, LinkError> {

@@ -17,9 +17,34 @@
 //! pops decoded samples, reads atomics (session, e-stop, acknowledge) and pushes its sample and
 //! its [`PeriodRecord`] (full rings drop and count, they never block). The link thread owns the
 //! transport (and an [`Impaired`] wrapper when the trial injects a network profile), runs the
-//! [`Handshake`] and polls every [`LINK_POLL_US`] µs. The monitor thread writes every period to
+//! [`Handshake`] and polls every half packet interval. The monitor thread writes every period to
 //! the recording, flushing at least every [`FLUSH_INTERVAL`], logs each safety transition and
 //! hands the link thread a status document every [`STATUS_INTERVAL`].
+//!
+//! ## Samples go in packets
+//! The control thread produces a sample every period; the link thread sends them grouped,
+//! [`LiveOptions::samples_per_packet`] to a transport message (`[link] packet_interval_ms`,
+//! default 1 ms: ten 10 kHz samples per Zenoh put, as one [`protocol::encode_batch`]), and the
+//! receiving control thread hands every sample that arrived to [`StationCore::receive`], so a
+//! `cdob` slave's playout gets every reference. Why: Zenoh pays per message (routing, a queue
+//! hand-off between threads, a syscall), and on the 2-core development VM one sample per put
+//! cost the link and Zenoh threads 58 % and 85 % of a core at the slave. The VM also runs
+//! under a host CPU quota (two spinning threads lose 1 % of their time in stalls of up to
+//! 100 ms, ending on a 100 ms grid): a pair near two cores of load stalls for tens of
+//! milliseconds and trips the watchdogs. Measured on loopback with debug binaries, 10 s of
+//! `deploy/scenarios/forceps-soft.toml` (`master-station`'s summary; thread CPU from
+//! `/proc/<pid>/task/*/stat` over 3 s):
+//!
+//! | samples per put, link poll | master: safety transitions, ring drops | Zenoh thread, link thread (% of a core, slave) |
+//! |---|---|---|
+//! | 1, 50 µs (two runs) | 44 and 33, 11 144 and 14 246 | 85, 58 |
+//! | 10, 100 µs (two runs) | 10 and 16, 0 | 21–25, 25 |
+//! | 10, 500 µs (loop waits by sleeping only) | 15, 0 | 16, 12 |
+//!
+//! The holds left are the VM's: in the recordings, a watchdog trip follows a 100 ms stall of
+//! the station's own control thread, or a 20 ms gap in the peer's samples. The cost is latency: a sample waits up to one
+//! interval to be sent and half of one to be taken (0.45 + 0.25 ms on average at 10 kHz),
+//! against the 10–400 ms the trials inject.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -49,8 +74,10 @@ use crate::histogram::DurationHistogram;
 use crate::rt::{LoopTiming, RealtimeConfig, prepare_current_thread, run_periodic};
 use crate::supervisor::{FaultReason, SafetyState};
 
-/// How often the link thread polls its transport (µs).
-pub const LINK_POLL_US: u64 = 50;
+/// The link thread's shortest poll of its transport (µs): it polls every half packet
+/// interval ([`SamplePacker::poll_interval`], 500 µs by default), never faster than this.
+/// Polling every 50 µs, its 20 000 wake-ups a second were most of its cost on the VM.
+pub const LINK_POLL_US: u64 = 100;
 /// How often the station publishes its status.
 pub const STATUS_INTERVAL: Duration = Duration::from_millis(100);
 /// Samples buffered in each direction between the link and control threads.
@@ -88,6 +115,9 @@ pub struct LiveOptions {
     pub recording: Option<RecordingTarget>,
     /// Set from outside (a signal handler) to end the run early, cleanly.
     pub stop: StopRequest,
+    /// Samples per transport message (module docs, "Samples go in packets"), 1 to
+    /// [`protocol::MAX_BATCH_FRAMES`].
+    pub samples_per_packet: usize,
 }
 
 /// A request to end a live run before its time: the control loop reads it once per period
@@ -271,17 +301,83 @@ fn reject_from_code(c: u8) -> Option<RejectReason> {
     })
 }
 
+/// Groups a station's outgoing sample frames into packets (module docs, "Samples go in
+/// packets"): a packet goes when it holds `per_packet` frames, or when its first has waited
+/// `max_hold` (a stalled control thread does not hold the others back).
+#[derive(Debug)]
+struct SamplePacker {
+    frames: Vec<Frame>,
+    per_packet: usize,
+    max_hold: Duration,
+    first_at: Option<Instant>,
+}
+
+impl SamplePacker {
+    fn new(per_packet: usize, period: Duration) -> Self {
+        let per_packet = per_packet.clamp(1, protocol::MAX_BATCH_FRAMES);
+        Self {
+            frames: Vec::with_capacity(per_packet),
+            per_packet,
+            max_hold: period * per_packet as u32,
+            first_at: None,
+        }
+    }
+
+    /// Adds a frame, sending the packet when it is full; returns the frames sent.
+    fn push<L: Link>(&mut self, frame: Frame, now: Instant, link: &mut L) -> usize {
+        self.first_at.get_or_insert(now);
+        self.frames.push(frame);
+        if self.frames.len() >= self.per_packet {
+            self.send(link)
+        } else {
+            0
+        }
+    }
+
+    /// How long the link thread sleeps between polls: half the packet interval, so that a
+    /// packet waits at most half an interval more to be sent or taken.
+    fn poll_interval(&self) -> Duration {
+        (self.max_hold / 2).max(Duration::from_micros(LINK_POLL_US))
+    }
+
+    /// Sends what waited `max_hold`; returns the frames sent.
+    fn send_due<L: Link>(&mut self, now: Instant, link: &mut L) -> usize {
+        match self.first_at {
+            Some(t) if now.duration_since(t) >= self.max_hold => self.send(link),
+            _ => 0,
+        }
+    }
+
+    fn send<L: Link>(&mut self, link: &mut L) -> usize {
+        let n = self.frames.len();
+        let sent = link.send_samples(&self.frames).is_ok();
+        self.frames.clear();
+        self.first_at = None;
+        if sent { n } else { 0 }
+    }
+}
+
+/// The link thread's ends of the rings to and from the control thread.
+struct LinkRings {
+    outgoing: rtrb::Consumer<Sample>,
+    incoming: rtrb::Producer<Sample>,
+}
+
 /// The link thread's loop: until `stop_link`, forward samples both ways (incoming only while
 /// paired), run the handshake, take commands and publish status.
 fn pump<L: Link>(
     mut link: L,
     role: Role,
     hello: Hello,
-    mut outgoing: rtrb::Consumer<Sample>,
-    mut incoming: rtrb::Producer<Sample>,
+    rings: LinkRings,
     status: &mpsc::Receiver<StationStatus>,
     shared: &Shared,
+    mut packer: SamplePacker,
 ) {
+    let LinkRings {
+        mut outgoing,
+        mut incoming,
+    } = rings;
     let name = role_name(role);
     let start = Instant::now();
     let mut handshake = Handshake::new(hello);
@@ -297,16 +393,19 @@ fn pump<L: Link>(
         }
     };
     while !shared.stop_link.load(Ordering::Relaxed) {
-        let now_s = start.elapsed().as_secs_f64();
+        let now = Instant::now();
+        let now_s = now.duration_since(start).as_secs_f64();
+        let mut sent = 0;
         while let Ok(sample) = outgoing.pop() {
             // No samples before pairing (module docs of `handshake`).
             if handshake.paired()
                 && let Ok(frame) = Frame::encode(1, &Message::Sample(sample))
-                && link.send_sample(&frame).is_ok()
             {
-                shared.sent.fetch_add(1, Ordering::Relaxed);
+                sent += packer.push(frame, now, &mut link);
             }
         }
+        sent += packer.send_due(now, &mut link);
+        shared.sent.fetch_add(sent as u64, Ordering::Relaxed);
         while let Ok(Some(frame)) = link.try_recv_sample() {
             match decode_into(frame.as_slice(), &Expect::ANY, &mut received) {
                 Ok(_) => {
@@ -394,7 +493,7 @@ fn pump<L: Link>(
                 tracing::warn!(station = name, error = %e, "status not published");
             }
         }
-        std::thread::sleep(Duration::from_micros(LINK_POLL_US));
+        std::thread::sleep(packer.poll_interval());
     }
 }
 
@@ -708,6 +807,14 @@ where
     let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<(), String>>();
     let hello = options.hello;
     let io_fifo = options.realtime.io_fifo_priority;
+    let packer = SamplePacker::new(
+        options.samples_per_packet,
+        Duration::from_secs_f64(1.0 / options.realtime.rate_hz),
+    );
+    let rings = LinkRings {
+        outgoing: out_rx,
+        incoming: in_tx,
+    };
     let link_thread = {
         let shared = shared.clone();
         std::thread::Builder::new()
@@ -722,10 +829,10 @@ where
                 Ok(link) => {
                     let _ = ready_tx.send(Ok(()));
                     if impairment == ImpairmentProfile::default() {
-                        pump(link, role, hello, out_rx, in_tx, &status_rx, &shared);
+                        pump(link, role, hello, rings, &status_rx, &shared, packer);
                     } else {
                         match Impaired::new(link, MonotonicClock::new(), impairment) {
-                            Ok(l) => pump(l, role, hello, out_rx, in_tx, &status_rx, &shared),
+                            Ok(l) => pump(l, role, hello, rings, &status_rx, &shared, packer),
                             Err(e) => {
                                 let _ = ready_tx.send(Err(e.to_string()));
                             }
@@ -802,16 +909,17 @@ where
                     core.begin_session();
                     core.supervisor().start();
                 }
-                let mut newest = None;
+                // Every sample that arrived (a packet brings several): a `cdob` slave's
+                // playout needs each reference.
                 while let Ok(s) = in_rx.pop() {
-                    newest = Some(s);
+                    core.receive(c.now_s, &s);
                 }
                 if shared.acknowledge.swap(false, Ordering::AcqRel) {
                     core.supervisor().acknowledge(c.now_s);
                     core.supervisor().start();
                 }
                 let e_stop = shared.e_stop.load(Ordering::Acquire);
-                let out = core.step(c.now_s, newest.as_ref(), e_stop);
+                let out = core.step(c.now_s, None, e_stop);
                 if out_tx.push(out.sample).is_err() {
                     shared.ring_drops.fetch_add(1, Ordering::Relaxed);
                 }
@@ -923,6 +1031,7 @@ mod tests {
     use crate::handshake::PROTOCOL_VERSION;
     use crate::supervisor::SafetyLimits;
     use control_core::rig::{Instrument, RigConfig, RigEnvironment};
+    use protocol::LinkError;
     use protocol::memory::MemoryLink;
 
     fn hello(role: Role, digest: u64) -> Hello {
@@ -950,7 +1059,67 @@ mod tests {
                 metadata: RecordingMetadata::new(),
             }),
             stop: StopRequest::default(),
+            samples_per_packet: 10,
         }
+    }
+
+    /// Counts what each `send_samples` call carried.
+    #[derive(Default)]
+    struct PacketCounter(Vec<usize>);
+
+    impl Link for PacketCounter {
+        fn send_sample(&mut self, _: &Frame) -> Result<(), LinkError> {
+            self.0.push(1);
+            Ok(())
+        }
+        fn send_samples(&mut self, frames: &[Frame]) -> Result<(), LinkError> {
+            self.0.push(frames.len());
+            Ok(())
+        }
+        fn try_recv_sample(&mut self) -> Result<Option<Frame>, LinkError> {
+            Ok(None)
+        }
+        fn send_control(&mut self, _: &Frame) -> Result<(), LinkError> {
+            Ok(())
+        }
+        fn try_recv_control(&mut self) -> Result<Option<Frame>, LinkError> {
+            Ok(None)
+        }
+    }
+
+    #[test]
+    fn samples_go_in_full_packets_or_when_the_first_has_waited_its_interval() {
+        let frame = Frame::encode(
+            1,
+            &Message::Heartbeat(Heartbeat {
+                seq: 1,
+                sender_time_ns: 2,
+            }),
+        )
+        .unwrap();
+        let mut link = PacketCounter::default();
+        let mut packer = SamplePacker::new(10, Duration::from_micros(100));
+        let t0 = Instant::now();
+        let sent: usize = (0..25).map(|_| packer.push(frame, t0, &mut link)).sum();
+        assert_eq!((sent, &link.0[..]), (20, &[10, 10][..]));
+        // The last five wait for the interval (ten periods) from the first of them.
+        assert_eq!(
+            packer.send_due(t0 + Duration::from_micros(999), &mut link),
+            0
+        );
+        assert_eq!(
+            packer.send_due(t0 + Duration::from_micros(1000), &mut link),
+            5
+        );
+        assert_eq!(packer.send_due(t0 + Duration::from_secs(1), &mut link), 0);
+        assert_eq!(link.0, [10, 10, 5]);
+        assert_eq!(packer.poll_interval(), Duration::from_micros(500));
+        // One per packet, and never more than a batch carries.
+        assert_eq!(SamplePacker::new(0, Duration::ZERO).per_packet, 1);
+        assert_eq!(
+            SamplePacker::new(99, Duration::ZERO).per_packet,
+            protocol::MAX_BATCH_FRAMES
+        );
     }
 
     fn cores() -> (
@@ -1019,8 +1188,9 @@ mod tests {
             assert!(
                 summary
                     .rtt_p50_us
-                    .is_some_and(|r| (10_000.0..12_000.0).contains(&r)),
-                "5 ms each way: {summary:?}"
+                    .is_some_and(|r| (10_000.0..13_500.0).contains(&r)),
+                "5 ms each way, plus up to a packet interval (1 ms) and half of it (the \
+                 link thread's poll) each way: {summary:?}"
             );
         }
         assert_eq!(s.reason, None, "{s:?}");

@@ -43,6 +43,51 @@ pub struct StationConfig {
     /// Where trial recordings go.
     #[serde(default)]
     pub recording: RecordingConfig,
+    /// How samples go on the wire.
+    #[serde(default)]
+    pub link: LinkConfig,
+}
+
+/// How a station's samples go on the wire (`[link]`).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkConfig {
+    /// The longest a sample waits to be sent (ms): the link thread sends every period's
+    /// sample, grouped in one transport message per interval (`live` module docs, "Samples
+    /// go in packets"). 0 sends each period's on its own.
+    #[serde(default = "default_packet_interval_ms")]
+    pub packet_interval_ms: f64,
+}
+
+fn default_packet_interval_ms() -> f64 {
+    1.0
+}
+
+impl Default for LinkConfig {
+    fn default() -> Self {
+        Self {
+            packet_interval_ms: default_packet_interval_ms(),
+        }
+    }
+}
+
+impl LinkConfig {
+    /// Samples per packet at `rate_hz`: the interval's periods, at least one.
+    ///
+    /// # Errors
+    /// The interval is not a finite number from 0 up to the most a batch carries.
+    pub fn samples_per_packet(&self, rate_hz: f64) -> Result<usize> {
+        let periods = self.packet_interval_ms * 1e-3 * rate_hz;
+        let max = protocol::MAX_BATCH_FRAMES;
+        if !(periods.is_finite() && (0.0..=max as f64 + 0.5).contains(&periods)) {
+            bail!(
+                "link.packet_interval_ms: {} ms is {periods:.1} periods at {rate_hz} Hz; \
+                 0 to {max} periods are allowed",
+                self.packet_interval_ms
+            );
+        }
+        Ok((periods.round() as usize).max(1))
+    }
 }
 
 /// Where and whether a station records (`[recording]`).
@@ -327,6 +372,9 @@ impl Link for ServingLink {
     fn try_recv_sample(&mut self) -> Result<Option<Frame>, LinkError> {
         self.link.try_recv_sample()
     }
+    fn send_samples(&mut self, frames: &[Frame]) -> Result<(), LinkError> {
+        self.link.send_samples(frames)
+    }
     fn send_control(&mut self, frame: &Frame) -> Result<(), LinkError> {
         self.link.send_control(frame)
     }
@@ -408,7 +456,9 @@ pub fn run_station(role: Role, args: &StationArgs) -> Result<LiveSummary> {
         recording = ?recording.as_ref().map(|r| r.path.display().to_string()),
         "starting"
     );
+    let samples_per_packet = config.link.samples_per_packet(config.realtime.rate_hz)?;
     let options = LiveOptions {
+        samples_per_packet,
         realtime: config.realtime,
         seconds: scenario.seconds,
         impairment: virtual_trial.impairment,
@@ -567,5 +617,26 @@ mod tests {
         std::fs::write(&path, "[realtime]\nrate_hz = \"fast\"\n").unwrap();
         let e = format!("{:#}", StationConfig::from_file(&path).unwrap_err());
         assert!(e.contains("rate_hz"), "{e}");
+    }
+
+    #[test]
+    fn the_packet_interval_becomes_samples_per_packet_within_a_batch() {
+        let link = |ms| LinkConfig {
+            packet_interval_ms: ms,
+        };
+        assert_eq!(
+            LinkConfig::default().samples_per_packet(10_000.0).unwrap(),
+            10
+        );
+        assert_eq!(link(0.0).samples_per_packet(10_000.0).unwrap(), 1);
+        assert_eq!(link(1.0).samples_per_packet(1_000.0).unwrap(), 1);
+        assert_eq!(link(3.2).samples_per_packet(10_000.0).unwrap(), 32);
+        for bad in [5.0, -1.0, f64::NAN] {
+            let e = link(bad)
+                .samples_per_packet(10_000.0)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("link.packet_interval_ms"), "{e}");
+        }
     }
 }
