@@ -1059,7 +1059,11 @@ mod tests {
                 metadata: RecordingMetadata::new(),
             }),
             stop: StopRequest::default(),
-            samples_per_packet: 10,
+            // The in-memory link carries one frame per message whatever the packing, so
+            // packets would only add their wait to the round trip checked below (in CI, with
+            // the other tests on both cores, it read 14.7 ms at 10 per packet). Packing is
+            // `SamplePacker`'s test's, and the drills' over Zenoh.
+            samples_per_packet: 1,
         }
     }
 
@@ -1188,9 +1192,8 @@ mod tests {
             assert!(
                 summary
                     .rtt_p50_us
-                    .is_some_and(|r| (10_000.0..13_500.0).contains(&r)),
-                "5 ms each way, plus up to a packet interval (1 ms) and half of it (the \
-                 link thread's poll) each way: {summary:?}"
+                    .is_some_and(|r| (10_000.0..12_000.0).contains(&r)),
+                "5 ms each way: {summary:?}"
             );
         }
         assert_eq!(s.reason, None, "{s:?}");
