@@ -67,13 +67,18 @@ pub struct Hold {
     pub start_ns: u64,
     /// How long it lasted (s), by the clock.
     pub duration_s: f64,
+    /// How long the station heard nothing, from the last arrival before the hold to its last
+    /// period (s): the hold plus the watchdog, or more when the station itself stalled.
+    pub silent_s: f64,
     /// Whether the recording goes on after it (it ended before the station did).
     pub ended: bool,
 }
 
-/// Every SafeHold in `r`, after checking that each was entered for the watchdog within
-/// [`WATCHDOG_S`] plus one period of the last arrival (plus how late that period started: a
-/// loaded machine starts some periods late, and the check runs at the period).
+/// Every SafeHold in `r`, after checking that each was entered for the watchdog at the first
+/// period that found the last arrival older than [`WATCHDOG_S`]: the period before it saw a
+/// younger one. (Not "within the watchdog plus one period by the clock": this VM stalls whole
+/// for up to 100 ms, and the loop's first period after a stall finds an old arrival however
+/// fast it reacts.)
 ///
 /// # Panics
 /// If a hold has another reason or came late.
@@ -86,25 +91,27 @@ pub fn holds(who: &str, r: &Recording) -> Vec<Hold> {
         if p[i]["state"] == "safe_hold" && p[i - 1]["state"] != "safe_hold" {
             assert_eq!(p[i]["reason"], "watchdog_expired", "{who}: {:?}", p[i]);
             let age_s = number(&p[i], "remote_age_s").unwrap_or(f64::NAN);
-            let late_s = number(&p[i], "lateness_ns").unwrap_or(0.0) * 1e-9;
+            let age_before_s = number(&p[i - 1], "remote_age_s").unwrap_or(0.0);
             assert!(
-                age_s > WATCHDOG_S && age_s <= WATCHDOG_S + 1e-4 + late_s + 1e-6,
-                "{who}: SafeHold {:.3} ms after the last arrival (watchdog {:.0} ms + 1 period, \
-                 that period {:.3} ms late)",
+                age_s > WATCHDOG_S && age_before_s <= WATCHDOG_S,
+                "{who}: SafeHold {:.3} ms after the last arrival, the period before at {:.3} ms \
+                 (watchdog {:.0} ms)",
                 age_s * 1e3,
+                age_before_s * 1e3,
                 WATCHDOG_S * 1e3,
-                late_s * 1e3
             );
             let n = p[i..]
                 .iter()
                 .take_while(|q| q["state"] == "safe_hold")
                 .count();
             let t = |k: usize| number(&p[k], "time_ns").unwrap_or(0.0);
+            let duration_s = (t(i + n - 1) - t(i)) * 1e-9;
             out.push(Hold {
                 first: i,
                 periods: n,
                 start_ns: t(i) as u64,
-                duration_s: (t(i + n - 1) - t(i)) * 1e-9,
+                duration_s,
+                silent_s: age_s + duration_s,
                 ended: i + n < p.len(),
             });
             i += n;

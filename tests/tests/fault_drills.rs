@@ -27,8 +27,8 @@ use std::time::{Duration, Instant};
 
 use recording::read::{Recording, read_recording};
 use telehaptic_tests::checks::{
-    FORCE_LIMIT_N, Hold, NO_JUMP_M_S, WATCHDOG_S, assert_resumes, fault_context, holds, number,
-    peak_speed_m_s, peak_tip_force_n,
+    FORCE_LIMIT_N, Hold, NO_JUMP_M_S, assert_resumes, fault_context, holds, number, peak_speed_m_s,
+    peak_tip_force_n,
 };
 use telehaptic_tests::netem::{Netem, http_get, in_netns, repo};
 use telehaptic_tests::{
@@ -45,8 +45,9 @@ const MASTER_LISTEN: &str = "tls/10.77.1.2:7448";
 /// web-status's HTTP address, in the master's namespace.
 const WEB_ADDR: &str = "127.0.0.1:8080";
 
-/// How much shorter than the gap minus the watchdog a hold may measure: it is timed from its
-/// first period to its last, and the relay releases frames by its own timer.
+/// How much shorter than the fault a station's silence may measure: it is timed from the last
+/// arrival to the hold's last period, a packet's samples play out over one packet interval,
+/// and the relay releases frames by its own timer.
 const HOLD_SLACK_S: f64 = 0.002;
 
 /// One drill at a time: one 10 kHz pair fills this machine's two cores.
@@ -619,7 +620,7 @@ fn network_drill(
     topology: Topology,
     fault: &str,
     inject: impl FnOnce(&mut Drill),
-    min_hold_s: f64,
+    min_silence_s: f64,
 ) {
     let Some(mut drill) = Drill::start(name, topology) else {
         return;
@@ -635,11 +636,14 @@ fn network_drill(
     let held_s = Finished::check_complete("slave", &done.slave, s);
     let hold_s = Finished::fault_hold("slave", s, &held_s, fault_ns);
     Finished::fault_hold("master", m, &held_m, fault_ns);
+    // The silence, not the hold: a hold the VM's own stall entered late is shorter.
     assert!(
-        hold_s.duration_s >= min_hold_s,
-        "the slave held {:.0} ms, the fault lasts at least {:.0} ms",
+        hold_s.silent_s >= min_silence_s,
+        "the slave heard nothing for {:.0} ms (held {:.0} ms), the fault silences it for at \
+         least {:.0} ms",
+        hold_s.silent_s * 1e3,
         hold_s.duration_s * 1e3,
-        min_hold_s * 1e3
+        min_silence_s * 1e3
     );
     let web = done.check_web_status(fault_ns);
     let recovered_s = (Finished::engaged_again_ns(s, &hold_s) - fault_ns) as f64 * 1e-9;
@@ -691,7 +695,7 @@ fn drill_c_a_500_ms_black_hole_holds_both_and_the_trial_resumes() {
                     .starts_with("ok")
             );
         },
-        0.5 - WATCHDOG_S - HOLD_SLACK_S,
+        0.5 - HOLD_SLACK_S,
     );
 }
 
@@ -704,7 +708,7 @@ fn drill_d_the_delay_going_from_10_to_150_ms_holds_then_resumes() {
         |d| {
             assert!(d.net.ctl(&["set", "delay=150ms"]).starts_with("ok"));
         },
-        0.14 - WATCHDOG_S - HOLD_SLACK_S,
+        0.14 - HOLD_SLACK_S,
     );
 }
 
