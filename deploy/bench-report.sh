@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Every benchmark of the workspace in one run, written to docs/performance.md with the machine
 # and the command of each: the control step and the codec (criterion), link latency (raw UDP,
-# Zenoh, QUIC), the impairment's hold error, the relay's delay error, loop timing per waiting
-# strategy, the evaluation matrix's throughput, and HTTP under load (web-load-bench.sh, when
-# `wrk` is installed). Each bench compares against its own baseline in the same run; figures
+# Zenoh, QUIC), the impairment's hold error, the relay's delay error, the recorder's
+# throughput, loop timing per waiting strategy, the evaluation matrix's throughput, and HTTP
+# under load (web-load-bench.sh, when `wrk` is installed). Each bench compares against its own baseline in the same run; figures
 # move with whatever else the machine does, so run it on an idle machine.
 #
 #   bash deploy/bench-report.sh [--quick]     (--quick: shorter runs, for a smoke check)
@@ -35,6 +35,7 @@ run codec cargo bench --workspace --bench codec -- $(criterion_time)
 run link_latency cargo bench --workspace --bench link_latency
 run impair_hold cargo bench --workspace --bench impair_hold
 run relay_delay cargo bench --workspace --bench relay_delay
+run recorder_throughput cargo bench --workspace --bench recorder_throughput
 run loop_timing cargo bench --workspace --bench loop_timing -- --seconds "$([ $quick = 1 ] && echo 2 || echo 10)"
 cargo build --release --quiet -p evaluation --bin telehaptic-sim
 run eval_small ./target/release/telehaptic-sim eval --matrix deploy/scenarios/matrix-small.toml --out "$log/eval-small"

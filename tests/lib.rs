@@ -27,7 +27,12 @@ pub fn python_dir() -> std::path::PathBuf {
 /// The path of a workspace binary, built first with the profile the tests run under, so a
 /// cross-process test never runs a stale binary. Every binary of the workspace is built at
 /// once (once per test process): one feature resolution for all of them, where a build per
-/// package rebuilt Zenoh for each package's own feature set (85 s for the router alone).
+/// package rebuilt Zenoh for each package's own feature set (85 s for the router alone). With
+/// the workspace's tests as well (`--tests`), so that the features are those `cargo test
+/// --workspace` resolved (dev-dependencies included) and its artifacts are reused: `--bins`
+/// alone resolved without dev-dependencies (`libc`, `rand`, `serde`... with other features)
+/// and rebuilt nearly every crate (CI's five drills, the first tests to build, took 669 s; 74 s
+/// here with everything built).
 ///
 /// # Panics
 /// If cargo cannot build them.
@@ -44,7 +49,7 @@ pub fn workspace_binary(package: &str, bin: &str) -> std::path::PathBuf {
             std::process::Command::new(std::env::var("CARGO").unwrap_or("cargo".into()));
         cargo
             .current_dir(&root)
-            .args(["build", "--quiet", "--workspace", "--bins"]);
+            .args(["build", "--quiet", "--workspace", "--bins", "--tests"]);
         // Without the variables `cargo test` set for this test (`CARGO_PKG_*`,
         // `CARGO_MANIFEST_DIR`, ...): build scripts that watch any of them would otherwise see
         // a changed environment and rebuild their crates (rustls, quinn, Zenoh) on every run.
@@ -59,7 +64,7 @@ pub fn workspace_binary(package: &str, bin: &str) -> std::path::PathBuf {
         }
         match cargo.status() {
             Ok(s) if s.success() => Ok(()),
-            Ok(s) => Err(format!("cargo build --workspace --bins: {s}")),
+            Ok(s) => Err(format!("cargo build --workspace --bins --tests: {s}")),
             Err(e) => Err(format!("running cargo: {e}")),
         }
     });

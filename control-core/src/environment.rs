@@ -5,7 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{DesignError, finite, non_negative};
+use crate::error::{DesignError, finite, non_negative, positive};
 
 /// A mechanical environment acting on one axis.
 pub trait Environment {
@@ -295,6 +295,33 @@ impl OperatorMotion {
     }
 }
 
+/// The operator's hand as the spring and damper it puts between its commanded motion and the
+/// master: the servo `M_op (q̈_cmd + K_p e + K_v ė)` of [`VirtualOperator`] is a hand of stiffness
+/// `M_op K_p` and damping `M_op K_v`. Table 4.3's (5 kN/m, 100 N·s/m) is a stiff, heavily
+/// damped hand; a human hand holding a stylus is one to two orders softer.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OperatorHand {
+    /// Stiffness (N/m).
+    pub stiffness_n_per_m: f64,
+    /// Damping (N·s/m).
+    pub damping_n_s_per_m: f64,
+}
+
+impl OperatorHand {
+    /// Table 4.3's: 0.5 kg × 10⁴ s⁻² and 0.5 kg × 200 s⁻¹.
+    pub const TABLE_4_3: OperatorHand = OperatorHand {
+        stiffness_n_per_m: 5_000.0,
+        damping_n_s_per_m: 100.0,
+    };
+}
+
+impl Default for OperatorHand {
+    fn default() -> Self {
+        Self::TABLE_4_3
+    }
+}
+
 /// A virtual operator (§4.3.2, Table 4.3): a position-controlled mass rigidly attached to the
 /// master, pushing it along a commanded motion through the impedance `M_op (s² + K_v s + K_p)`.
 /// As an environment of the master it returns the operator's actuation against +motion,
@@ -324,6 +351,18 @@ impl VirtualOperator {
             kv_per_s: 200.0,
             time_s: 0.0,
         }
+    }
+
+    /// A virtual operator of Table 4.3's mass holding the master with `hand`.
+    ///
+    /// # Errors
+    /// A stiffness that is not positive, or a negative damping.
+    pub fn with_hand(motion: OperatorMotion, hand: OperatorHand) -> Result<Self, DesignError> {
+        let mut op = Self::table_4_3(motion);
+        op.kp_per_s2 = positive("operator.stiffness_n_per_m", hand.stiffness_n_per_m)? / op.mass_kg;
+        op.kv_per_s =
+            non_negative("operator.damping_n_s_per_m", hand.damping_n_s_per_m)? / op.mass_kg;
+        Ok(op)
     }
 
     /// Sets the time the command is evaluated at.
@@ -424,5 +463,39 @@ mod tests {
         // 1 mm behind the command: the operator pushes with M K_p e = 0.5·1e4·1e-3 = 5 N.
         assert!((op.actuation_force_n(0.0, 0.0) - 5.0).abs() < 1e-12);
         assert!((op.reaction_force(0.0, 0.0) + 5.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_hand_is_the_spring_and_damper_it_names() {
+        let still = OperatorMotion::Step {
+            position_m: 1e-3,
+            at_s: 0.0,
+        };
+        let table = VirtualOperator::with_hand(still.clone(), OperatorHand::TABLE_4_3).unwrap();
+        assert_eq!(
+            (table.kp_per_s2, table.kv_per_s),
+            (10_000.0, 200.0),
+            "Table 4.3's gains"
+        );
+        let hand = OperatorHand {
+            stiffness_n_per_m: 300.0,
+            damping_n_s_per_m: 5.0,
+        };
+        let mut op = VirtualOperator::with_hand(still.clone(), hand).unwrap();
+        op.set_time(0.1);
+        // 1 mm short of the command and moving at −2 mm/s: 300·1e-3 + 5·2e-3 = 0.31 N.
+        assert!((op.actuation_force_n(0.0, -2e-3) - 0.31).abs() < 1e-12);
+        for (k, b, field) in [
+            (0.0, 5.0, "operator.stiffness_n_per_m"),
+            (300.0, -1.0, "operator.damping_n_s_per_m"),
+            (f64::NAN, 5.0, "operator.stiffness_n_per_m"),
+        ] {
+            let bad = OperatorHand {
+                stiffness_n_per_m: k,
+                damping_n_s_per_m: b,
+            };
+            let e = VirtualOperator::with_hand(still.clone(), bad).unwrap_err();
+            assert!(e.to_string().contains(field), "{e}");
+        }
     }
 }

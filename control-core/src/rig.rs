@@ -20,7 +20,9 @@ use crate::bilateral::{
     BilateralGains, BilateralSide, ModalBilateral, ModalRealization, Role, Scaling,
 };
 use crate::ehts::{EhtsLoad, EhtsTransmission};
-use crate::environment::{Environment, FreeSpace, KelvinVoigt, OperatorMotion, VirtualOperator};
+use crate::environment::{
+    Environment, FreeSpace, KelvinVoigt, OperatorHand, OperatorMotion, VirtualOperator,
+};
 use crate::error::{DesignError, positive};
 use crate::observer::{FullOrderDob, FullOrderGains, NominalPlant, ReactionForceObserver};
 
@@ -95,6 +97,8 @@ pub struct RigConfig {
     pub frequency_hz: f64,
     /// Operator peak-to-peak travel (m).
     pub travel_m: f64,
+    /// The operator's hand on the master.
+    pub operator_hand: OperatorHand,
     /// Encoder resolution on both sides (m).
     pub encoder_resolution_m: f64,
     /// Uniform encoder noise amplitude on both sides (m).
@@ -119,6 +123,7 @@ impl RigConfig {
             realization: ModalRealization::Oblique,
             frequency_hz: instrument.experiment_frequency_hz(),
             travel_m: instrument.travel_m(),
+            operator_hand: OperatorHand::TABLE_4_3,
             encoder_resolution_m: 0.1e-6,
             encoder_noise_m: 0.0,
             seed: 1,
@@ -239,11 +244,14 @@ impl RigParts {
             },
             seed,
         };
-        let operator = VirtualOperator::table_4_3(OperatorMotion::Sine {
-            amplitude_m: config.travel_m,
-            frequency_hz: config.frequency_hz,
-            offset_m: 0.0,
-        });
+        let operator = VirtualOperator::with_hand(
+            OperatorMotion::Sine {
+                amplitude_m: config.travel_m,
+                frequency_hz: config.frequency_hz,
+                offset_m: 0.0,
+            },
+            config.operator_hand,
+        )?;
         let master_params = ActuatorParams {
             variation: ParameterVariation {
                 inertia_delta: operator.mass_kg, // the operator moves with the master

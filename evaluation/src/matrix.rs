@@ -10,6 +10,7 @@ use std::str::FromStr;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+use control_core::environment::OperatorHand;
 use control_core::rig::{Instrument, RigConfig, RigEnvironment};
 use protocol::impair::ImpairmentProfile;
 use serde::Deserialize;
@@ -111,6 +112,10 @@ pub struct Task {
     /// Added to every profile's impairment, e.g. `outage=4s+500ms`.
     #[serde(default)]
     pub extra_impairment: String,
+    /// The operator's hand (`operator = { stiffness_n_per_m = …, damping_n_s_per_m = … }`);
+    /// Table 4.3's by default.
+    #[serde(default)]
+    pub operator: OperatorHand,
 }
 
 /// A method: a compensation, optionally with the perceptual deadband on both stations'
@@ -318,6 +323,7 @@ impl Matrix {
             frequency_hz: Option<f64>,
             #[serde(skip_serializing_if = "Option::is_none")]
             travel_m: Option<f64>,
+            operator: OperatorHand,
             impairment: String,
             seed: u64,
             compensation: Compensation,
@@ -343,6 +349,7 @@ impl Matrix {
             settle_s: self.settle_s,
             frequency_hz: t.frequency_hz,
             travel_m: t.travel_m,
+            operator: t.operator,
             impairment: Self::impairment_text(p, t),
             seed: cell.seed,
             compensation: m.compensation,
@@ -393,6 +400,7 @@ impl Matrix {
         if let Some(travel) = t.travel_m {
             rig.travel_m = travel;
         }
+        rig.operator_hand = t.operator;
         Ok(VirtualTrial {
             rig,
             compensation: m.compensation,
@@ -503,6 +511,7 @@ mod tests {
         id = "forceps-soft"
         instrument = "forceps"
         environment = "soft"
+        operator = { stiffness_n_per_m = 300.0, damping_n_s_per_m = 5.0 }
     "#;
 
     #[test]
@@ -538,6 +547,8 @@ mod tests {
         assert_eq!(live.impairment, virtual_trial.impairment, "{scenario}");
         assert_eq!(live.compensation, virtual_trial.compensation);
         assert_eq!((live.seconds, live.seed), (2.0, 1));
+        assert_eq!(live.rig, virtual_trial.rig, "{scenario}");
+        assert_eq!(live.rig.operator_hand.stiffness_n_per_m, 300.0);
         assert_eq!(m.cell_named("forceps-soft/C10/none/1").unwrap(), cells[0]);
     }
 

@@ -120,8 +120,15 @@ fn every_shipped_matrix_loads() {
             let m = Matrix::from_toml(&std::fs::read_to_string(&path).unwrap())
                 .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
             assert!(!m.cells().is_empty());
+            for cell in m.cells() {
+                m.trial(&cell)
+                    .unwrap_or_else(|e| panic!("{}: {e}", m.cell_name(&cell)));
+            }
             n += 1;
         }
     }
-    assert_eq!(n, 2, "matrix.toml and matrix-small.toml");
+    assert_eq!(
+        n, 3,
+        "matrix.toml, matrix-small.toml and matrix-soft-hand.toml"
+    );
 }

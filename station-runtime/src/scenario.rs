@@ -4,6 +4,7 @@
 
 use std::path::Path;
 
+use control_core::environment::OperatorHand;
 use control_core::rig::{Instrument, RigConfig, RigEnvironment};
 use protocol::impair::ImpairmentProfile;
 use serde::Deserialize;
@@ -29,6 +30,10 @@ pub struct Scenario {
     /// Operator peak-to-peak travel (m); the instrument's default travel otherwise.
     #[serde(default)]
     pub travel_m: Option<f64>,
+    /// The operator's hand on the master: `[operator] stiffness_n_per_m = …,
+    /// damping_n_s_per_m = …`; Table 4.3's 5 kN/m and 100 N·s/m by default.
+    #[serde(default)]
+    pub operator: OperatorHand,
     /// Delay compensation: `{ method = "none" }` or `{ method = "cdob", cutoff_rad_s = … }`.
     #[serde(default = "default_compensation")]
     pub compensation: Compensation,
@@ -129,6 +134,7 @@ impl Scenario {
             rig.travel_m = t;
         }
         rig.seed = self.seed;
+        rig.operator_hand = self.operator;
         Ok(VirtualTrial {
             rig,
             compensation: self.compensation,
@@ -168,5 +174,29 @@ mod tests {
         let e =
             Scenario::from_toml("instrument = \"scalpel\"\nenvironment = \"soft\"\n").unwrap_err();
         assert!(e.to_string().contains("scalpel"), "{e}");
+    }
+
+    #[test]
+    fn the_operator_hand_is_table_4_3_unless_given() {
+        let base = "instrument = \"forceps\"\nenvironment = \"soft\"\n";
+        let s = Scenario::from_toml(base).unwrap();
+        assert_eq!(
+            s.virtual_trial().unwrap().rig.operator_hand,
+            OperatorHand::TABLE_4_3
+        );
+        let soft =
+            format!("{base}[operator]\nstiffness_n_per_m = 300.0\ndamping_n_s_per_m = 5.0\n");
+        let hand = Scenario::from_toml(&soft)
+            .unwrap()
+            .virtual_trial()
+            .unwrap()
+            .rig
+            .operator_hand;
+        assert_eq!(
+            (hand.stiffness_n_per_m, hand.damping_n_s_per_m),
+            (300.0, 5.0)
+        );
+        let e = Scenario::from_toml(&format!("{base}[operator]\nstiffness = 300.0\n")).unwrap_err();
+        assert!(e.to_string().contains("stiffness"), "{e}");
     }
 }
