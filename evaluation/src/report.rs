@@ -74,7 +74,8 @@ pub const CSV_HEADER: [&str; 26] = [
     "slave_safe_hold_s",
 ];
 
-/// `stable`, or what ended the trial: which station faulted and why, or a growing error.
+/// `stable`, or what ended the trial: which station faulted and why, a sustained oscillation
+/// of the master, or a growing error.
 #[must_use]
 pub fn verdict(m: &TrialMetrics) -> String {
     if m.stable {
@@ -87,6 +88,9 @@ pub fn verdict(m: &TrialMetrics) -> String {
         if state == SafetyState::Faulted {
             return format!("{who} {}", reason.map_or("fault", |r| r.as_str()));
         }
+    }
+    if m.oscillating {
+        return "oscillating".into();
     }
     "diverging".into()
 }

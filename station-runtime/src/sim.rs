@@ -3,8 +3,14 @@
 //! [`Impaired`] on each receiving side, driven by one [`ManualClock`]. Deterministic for a seed,
 //! and far faster than real time (no sleeping, no threads).
 //!
-//! Its tracking metrics are [`crate::metrics`]'s. Besides them a trial counts what the channel
-//! carried and what the passivity observer saw:
+//! Its tracking metrics are [`crate::metrics`]'s. A trial is `stable` when no station faulted,
+//! every number stayed finite, the tracking error did not grow (the metrics' growth test) and
+//! the master did not swing beyond [`OSCILLATION_FACTOR`] times the operator's commanded
+//! travel (`oscillating`): a soft operator's hand lets a delayed force channel drive the master
+//! into a sustained oscillation that the growth test, which sees a bounded error, passes
+//! (forceps on the hard block, a 300 N/m hand, `none` at 10 ms one way: the master swung 2.1 mm
+//! either side of its path for a commanded ±0.3 mm). Besides them a trial counts what the
+//! channel carried and what the passivity observer saw:
 //! - `packets_per_s`: samples sent per second, the mean of the two directions, and
 //!   `packet_reduction`: the fraction of periods that sent nothing (0 without a deadband);
 //! - `passivity_min_j`: the lowest TDPA observer `W` of either port (J), and
@@ -41,6 +47,11 @@ use crate::core::{Compensation, PassivityConfig, StationCore, simulated_cores};
 use crate::device::Device;
 use crate::metrics::TrackingSeries;
 use crate::supervisor::{FaultReason, SafetyLimits, SafetyState};
+
+/// How far beyond the operator's commanded half-travel the master may swing before a trial
+/// counts as oscillating (module docs). With Table 4.3's stiff hand no cell of the default
+/// matrix reached it (the largest swing was below 2× the command).
+pub const OSCILLATION_FACTOR: f64 = 2.0;
 
 /// A virtual-time trial.
 #[derive(Debug, Clone, PartialEq)]
@@ -164,6 +175,8 @@ pub struct TrialMetrics {
     pub method: &'static str,
     /// See the module docs.
     pub stable: bool,
+    /// The master swung beyond [`OSCILLATION_FACTOR`] times the commanded travel (module docs).
+    pub oscillating: bool,
     /// RMS of `q_m − α q_s` (m).
     pub position_rms_error_m: f64,
     /// RMS of `q_m(t − τ) − α q_s(t)` at the best `τ` (m).
@@ -406,10 +419,12 @@ pub fn run(trial: &VirtualTrial) -> Result<TrialMetrics, SimError> {
     let simulated_s = steps as f64 * dt;
     let sent = (master.sent + slave.sent) as f64 / 2.0;
     let metrics = series.metrics(scaling.alpha, 1e-3);
-    let stable = finite && first_fault_s.is_none() && metrics.growth_ok;
+    let oscillating = metrics.amplitude_m > OSCILLATION_FACTOR * trial.rig.travel_m / 2.0;
+    let stable = finite && first_fault_s.is_none() && metrics.growth_ok && !oscillating;
     Ok(TrialMetrics {
         method: trial.compensation.name(),
         stable,
+        oscillating,
         position_rms_error_m: metrics.raw_rms_m,
         position_rms_error_aligned_m: metrics.aligned_rms_m,
         alignment_delay_s: metrics.lag_s,

@@ -226,3 +226,27 @@ fn a_saturated_slave_drive_is_not_mistaken_for_a_contact_force() {
     assert!(m.stable, "{m:?}");
     assert!(m.force_rms_error_n < 0.05, "{m:?}");
 }
+
+#[test]
+fn a_soft_hand_lets_ten_ms_set_the_master_oscillating_on_the_hard_block_and_a_stiff_one_does_not() {
+    // The stiff Table 4.3 operator holds the master on its path; a 300 N/m, 5 N·s/m hand lets
+    // the delayed force channel swing it far beyond the commanded ±0.3 mm, with an error that
+    // does not grow (so only the swing tells).
+    let stiff = run(&trial(RigEnvironment::Hard, "delay=10ms", 4.0, 1)).unwrap();
+    assert!(stiff.stable && !stiff.oscillating, "{stiff:?}");
+    let mut soft_hand = trial(RigEnvironment::Hard, "delay=10ms", 4.0, 1);
+    soft_hand.rig.operator_hand = control_core::environment::OperatorHand {
+        stiffness_n_per_m: 300.0,
+        damping_n_s_per_m: 5.0,
+    };
+    let soft = run(&soft_hand).unwrap();
+    assert!(soft.oscillating && !soft.stable, "{soft:?}");
+    assert!(
+        soft.motion_amplitude_m > 2.0 * station_runtime::sim::OSCILLATION_FACTOR * 0.3e-3 / 2.0,
+        "{soft:?}"
+    );
+    // Without delay the same hand tracks.
+    soft_hand.impairment = Default::default();
+    let no_delay = run(&soft_hand).unwrap();
+    assert!(no_delay.stable && !no_delay.oscillating, "{no_delay:?}");
+}
