@@ -21,8 +21,12 @@ run() { # name, command...
   echo "== $name: $*" >&2
   printf '### %s\n\n`%s`\n\n```text\n' "$name" "$*" >>"$log/body.md"
   if "$@" >"$log/$name.txt" 2>&1; then
-    # criterion prints `name  time: [low mid high]`; the custom benches print their tables.
-    grep -E 'time:|thrpt:|p50|p99|µs|us |ms |req/s|cells in|×' "$log/$name.txt" | head -n 60 >>"$log/body.md" || true
+    # Everything the bench printed but cargo's build lines and criterion's progress and
+    # statistics chatter: the custom benches' tables, criterion's `name  time: [low mid high]`
+    # (a long name on a line of its own before it).
+    tr '\r' '\n' <"$log/$name.txt" |
+      grep -vE '^\s*(Compiling|Finished|Running|Benchmarking|Gnuplot|Found [0-9]+ outliers|[0-9]+ \([0-9.]+%\) (low|high) (mild|severe)|change:|No change|Change within|Performance has|warning:)' |
+      grep -vE '^\s*$' | head -n 80 >>"$log/body.md" || true
   else
     echo "FAILED (exit $?): see the command's output" >>"$log/body.md"
     tail -n 20 "$log/$name.txt" >>"$log/body.md"
