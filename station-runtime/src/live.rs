@@ -28,9 +28,9 @@
 //! receiving control thread plays a packet out one sample a period (`samples_to_play`, from
 //! its own `[link]` setting, which both stations of a trial share), so the 4-channel law sees
 //! the remote state move every period behind a steady lag rather than jump ten periods once a
-//! millisecond; it skips none, so a `cdob` slave's playout gets every reference. Handing over
-//! a whole packet at once made the live trial track 9× worse than its constant-delay
-//! virtual twin (20.7 µm against 2.3 µm aligned RMS on `forceps-soft`). Why: Zenoh pays per message (routing, a queue
+//! millisecond; it skips none, so a `cdob` slave's playout gets every reference. (It did not
+//! change the live trial's tracking on the development VM, 20.7 µm before and 20.9 µm after
+//! on `forceps-soft`: there the loops' missed deadlines dominate.) Why: Zenoh pays per message (routing, a queue
 //! hand-off between threads, a syscall), and on the 2-core development VM one sample per put
 //! cost the link and Zenoh threads 58 % and 85 % of a core at the slave. The VM also runs
 //! under a host CPU quota (two spinning threads lose 1 % of their time in stalls of up to
