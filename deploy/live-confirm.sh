@@ -27,7 +27,7 @@ work=$(mktemp -d)
 cleanup() { [ -n "${slave_pid:-}" ] && kill "$slave_pid" 2>/dev/null || true; rm -rf "$work"; }
 trap cleanup EXIT
 live_csv="$out/live.csv"
-echo "cell,position_rms_error_aligned_m,motion_amplitude_m,force_rms_error_n,force_rms_aligned_n,force_rms_normalised,peak_operator_force_n" >"$live_csv"
+echo "cell,position_rms_error_aligned_m,motion_amplitude_m,force_rms_error_n,force_rms_aligned_n,force_rms_normalised,peak_operator_force_n,master_missed_percent,slave_missed_percent" >"$live_csv"
 n=0
 for cell in "${cells[@]}"; do
   n=$((n + 1))
@@ -47,12 +47,18 @@ for cell in "${cells[@]}"; do
   slave_pid=
   ./target/release/telehaptic-sim live-metrics --json \
     --master "$(ls "$dir"/*-master-*.mcap)" --slave "$(ls "$dir"/*-slave-*.mcap)" >"$work/metrics.json"
-  python3 - "$cell" "$work/metrics.json" >>"$live_csv" <<'PY'
+  # Each station's exit summary says what share of its deadlines it missed: on a loaded or
+  # virtualised machine that, not the method, is what separates live from virtual figures.
+  missed() { sed -n 's/^  deadlines .*missed (\([0-9.]*\) %)$/\1/p' "$1" | tail -n 1; }
+  master_missed=$(missed "$work/master.log")
+  slave_missed=$(missed "$work/slave.log")
+  [ -n "$master_missed" ] && [ -n "$slave_missed" ] || { echo "no deadline summary in a station's log:" >&2; tail "$work"/*.log >&2; exit 1; }
+  python3 - "$cell" "$work/metrics.json" "$master_missed" "$slave_missed" >>"$live_csv" <<'PY'
 import json, sys
 m = json.load(open(sys.argv[2]))
 print(",".join([sys.argv[1]] + [str(m[k]) for k in (
     "aligned_rms_m", "amplitude_m", "force_rms_n", "force_rms_aligned_n",
-    "force_rms_normalised", "peak_operator_force_n")]))
+    "force_rms_normalised", "peak_operator_force_n")] + sys.argv[3:5]))
 PY
 done
 python3 - "$out" <<'PY'
@@ -63,16 +69,19 @@ cells = {f"{r['task']}/{r['profile']}/{r['method']}/{r['seed']}": r
 rows = ["", "## Live confirmation", "",
         "The same cells as live two-process trials on loopback (`deploy/live-confirm.sh`; the "
         "profile injected by each station on its receiving side); metrics from the two "
-        "recordings, after 1 s engaged.", "",
-        "| cell | aligned position error: virtual / live | normalised force error: virtual / live |",
-        "|---|---|---|"]
+        "recordings, after 1 s engaged. The last column is the share of 10 kHz deadlines each "
+        "live loop missed: the virtual trial misses none, so where it is large the live figure "
+        "measures the machine as much as the method.", "",
+        "| cell | aligned position error: virtual / live | normalised force error: virtual / live | deadlines missed: master / slave |",
+        "|---|---|---|---|"]
 for r in csv.DictReader(open(f"{out}/live.csv")):
     v = cells.get(r["cell"])
     pct = lambda e, a: 100 * float(e) / max(float(a), 1e-12)
     live = f"{pct(r['position_rms_error_aligned_m'], r['motion_amplitude_m']):.1f} %"
     virt = f"{pct(v['position_rms_error_aligned_m'], v['motion_amplitude_m']):.1f} %" if v else "–"
     fv = f"{float(v['force_rms_error_normalised']):.2f}" if v else "–"
-    rows.append(f"| {r['cell']} | {virt} / {live} | {fv} / {float(r['force_rms_normalised']):.2f} |")
+    rows.append(f"| {r['cell']} | {virt} / {live} | {fv} / {float(r['force_rms_normalised']):.2f} "
+                f"| {float(r['master_missed_percent']):.1f} % / {float(r['slave_missed_percent']):.1f} % |")
 with open(f"{out}/report.md", "a") as f:
     f.write("\n".join(rows) + "\n")
 print("\n".join(rows))

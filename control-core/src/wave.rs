@@ -188,9 +188,16 @@ impl WaveSlave {
         })
     }
 
-    /// One period: the newest forward wave (scaled by `gain` in `[0, 1]`), the force the
-    /// environment resists with `F_s` (N), the slave's own position (where `x_sd` starts) and
-    /// the master's received position in slave units (the drift correction's target).
+    /// One period: the newest forward wave and the force the environment resists with `F_s`
+    /// (N), both scaled by `gain` in `[0, 1]`, the slave's own position (where `x_sd` starts)
+    /// and the master's received position in slave units (the drift correction's target).
+    ///
+    /// `gain` is the re-alignment ramp. Scaling the wave alone would leave `ẋ_sd = −F_s/b` at
+    /// `gain = 0`: a slave grasping an object when the channel restarts would back off it at
+    /// `F_s/b` (46 mm/s for 0.92 N at b = 20 N·s/m) until the force is gone. Scaled together,
+    /// at 0 the slave end commands no motion and returns no force: the slave's servo holds it
+    /// where the hold left it while the channel re-engages, and the channel sees `g F_s`, the
+    /// rest of the force being borne by that servo.
     #[inline]
     pub fn step(
         &mut self,
@@ -201,7 +208,9 @@ impl WaveSlave {
         master_position_m: f64,
     ) -> SlaveWave {
         let b = self.params.impedance_n_s_m;
-        let u = self.filter.step(forward * gain.clamp(0.0, 1.0));
+        let gain = gain.clamp(0.0, 1.0);
+        let u = self.filter.step(forward * gain);
+        let resisting_force_n = resisting_force_n * gain;
         let velocity = ((2.0 * b).sqrt() * u - resisting_force_n) / b;
         let x = self.desired_position_m.get_or_insert(position_m);
         let drift = (self.params.drift_rad_s * self.period_s).min(1.0);
@@ -255,6 +264,25 @@ mod tests {
             }
             assert!(peak <= 1.0 + 1e-9, "{hz} Hz: gain {peak}");
         }
+    }
+
+    #[test]
+    fn a_slave_end_restarting_at_zero_gain_holds_whatever_the_force() {
+        // Grasping with 0.92 N when the channel restarts: at gain 0 no motion is commanded and
+        // no force is returned; at gain 1 the force drives the commanded velocity, −F_s/b with
+        // no incoming wave (Eq. of the module docs).
+        let mut s = WaveSlave::new(params(0.0), T).unwrap();
+        let held = s.step(0.3, 0.0, 0.92, 387e-6, 387e-6);
+        assert_eq!(
+            (held.velocity_m_s, held.returning, held.position_m),
+            (0.0, 0.0, 387e-6)
+        );
+        let mut s = WaveSlave::new(params(0.0), T).unwrap();
+        let engaged = s.step(0.0, 1.0, 0.92, 387e-6, 387e-6);
+        assert!(
+            (engaged.velocity_m_s + 0.92 / 20.0).abs() < 1e-12,
+            "{engaged:?}"
+        );
     }
 
     /// A master and a slave joined by a channel of `delay` periods each way, the master moved

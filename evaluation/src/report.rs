@@ -10,6 +10,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
+use control_core::environment::OperatorHand;
 use control_core::rig::{Instrument, RigEnvironment};
 use protocol::impair::Loss;
 use station_runtime::sim::TrialMetrics;
@@ -294,16 +295,70 @@ fn plain_methods(matrix: &Matrix) -> Vec<usize> {
         .collect()
 }
 
+/// The operator hands of the matrix's tasks, in the order they first appear.
+fn hands(matrix: &Matrix) -> Vec<OperatorHand> {
+    let mut out: Vec<OperatorHand> = Vec::new();
+    for t in &matrix.tasks {
+        if !out.contains(&t.operator) {
+            out.push(t.operator);
+        }
+    }
+    out
+}
+
+fn hand_label(hand: &OperatorHand) -> String {
+    let spring = format!(
+        "a {} N/m, {} N·s/m hand",
+        hand.stiffness_n_per_m, hand.damping_n_s_per_m
+    );
+    if *hand == OperatorHand::TABLE_4_3 {
+        format!("Table 4.3's operator ({spring})")
+    } else {
+        spring
+    }
+}
+
+/// The headline answers. Whether the law holds depends on who holds the master (a stiff hand
+/// absorbs what a delayed force channel feeds back, a relaxed one does not), so the stability,
+/// transparency and 400 ms answers, and their comparison with the literature, are given once
+/// per operator hand, over that hand's tasks; the deadband's over every task.
 fn answers(
     matrix: &Matrix,
     sums: &BTreeMap<(usize, usize, usize), Summary>,
+    md: &mut String,
+) -> Result<(), MatrixError> {
+    let hands = hands(matrix);
+    for hand in &hands {
+        let tasks: Vec<usize> = (0..matrix.tasks.len())
+            .filter(|&t| matrix.tasks[t].operator == *hand)
+            .collect();
+        if hands.len() > 1 {
+            let _ = writeln!(md, "### With {}\n", hand_label(hand));
+        }
+        answers_for_hand(matrix, sums, &tasks, md)?;
+        md.push('\n');
+    }
+    if hands.len() > 1 {
+        md.push_str("### The deadband, over every hand\n\n");
+    }
+    deadband_answer(matrix, sums, md);
+    Ok(())
+}
+
+/// Answers 1–3 and their comparison with the literature, over `tasks`.
+fn answers_for_hand(
+    matrix: &Matrix,
+    sums: &BTreeMap<(usize, usize, usize), Summary>,
+    tasks: &[usize],
     md: &mut String,
 ) -> Result<(), MatrixError> {
     let sweep = delay_sweep(matrix)?;
     let method = |name: &str| matrix.methods.iter().position(|m| m.name == name);
     // 1. Where `none` loses stability on the forceps.
     md.push_str("**Where `none` loses stability on the forceps** (constant one-way delay):\n\n");
-    let forceps: Vec<usize> = (0..matrix.tasks.len())
+    let forceps: Vec<usize> = tasks
+        .iter()
+        .copied()
         .filter(|&t| {
             matrix.tasks[t].instrument == Instrument::Forceps
                 && matrix.tasks[t].environment != RigEnvironment::Free
@@ -322,6 +377,11 @@ fn answers(
                     .take_while(|(_, p)| sums.get(&(t, *p, none)).is_some_and(Summary::all_stable))
                     .last();
                 let _ = match (first_unstable, stable_below) {
+                    (Some((d, _)), Some((s, _))) if *s <= 0.0 => writeln!(
+                        md,
+                        "- {}: stable only without delay, unstable from {d} ms.",
+                        matrix.tasks[t].id
+                    ),
                     (Some((d, _)), Some((s, _))) => writeln!(
                         md,
                         "- {}: stable up to {s} ms, unstable from {d} ms.",
@@ -348,7 +408,9 @@ fn answers(
         "\n**Most transparent** (lowest mean aligned position error over the contact tasks, \
          among methods stable in every cell there; the normalised force error beside it):\n\n",
     );
-    let contact: Vec<usize> = (0..matrix.tasks.len())
+    let contact: Vec<usize> = tasks
+        .iter()
+        .copied()
         .filter(|&t| {
             matrix.tasks[t].environment != RigEnvironment::Free
                 && matrix.tasks[t].extra_impairment.is_empty()
@@ -416,8 +478,9 @@ fn answers(
     }
     for &p in &s400 {
         for m in plain_methods(matrix) {
-            let cells: Vec<Summary> = (0..matrix.tasks.len())
-                .filter_map(|t| sums.get(&(t, p, m)).copied())
+            let cells: Vec<Summary> = tasks
+                .iter()
+                .filter_map(|&t| sums.get(&(t, p, m)).copied())
                 .collect();
             let stable = cells.iter().filter(|s| s.all_stable()).count();
             let below: f64 =
@@ -433,42 +496,6 @@ fn answers(
                 passive_at_400.push(matrix.methods[m].base_name().to_owned());
             }
         }
-    }
-    // 4. What the deadband saves and costs.
-    md.push_str("\n**Perceptual deadband, k = 10 %** (against the same method without it, over every task and profile):\n\n");
-    let mut any_db = false;
-    for (mi, m) in matrix.methods.iter().enumerate() {
-        if (m.weber_fraction() - 0.1).abs() > 1e-9 {
-            continue;
-        }
-        let Some(base) = method(m.base_name()) else {
-            continue;
-        };
-        any_db = true;
-        let (mut reduction, mut ratio, mut n) = (0.0, 0.0, 0);
-        for t in 0..matrix.tasks.len() {
-            for p in 0..matrix.profiles.len() {
-                if let (Some(d), Some(b)) = (sums.get(&(t, p, mi)), sums.get(&(t, p, base))) {
-                    reduction += d.packet_reduction;
-                    ratio += d.force_aligned_n / b.force_aligned_n.max(1e-9);
-                    n += 1;
-                }
-            }
-        }
-        if n > 0 {
-            let (reduction, ratio) = (100.0 * reduction / f64::from(n), ratio / f64::from(n));
-            let _ = writeln!(
-                md,
-                "- `{}`: {reduction:.1} % fewer packets (goal ≥ 85 %: {}), aligned force error {ratio:.2}× that of `{}` (goal ≤ 2×: {}).",
-                m.name,
-                if reduction >= 85.0 { "met" } else { "missed" },
-                m.base_name(),
-                if ratio <= 2.0 { "met" } else { "missed" }
-            );
-        }
-    }
-    if !any_db {
-        md.push_str("- not answered: no method with `+db10` and its base method in the matrix.\n");
     }
     // 5. Against the literature.
     md.push_str("\n**Against the literature** (research note: CDOB most transparent at small and moderate delay; TDPA and wave variables passive at large delay):\n\n");
@@ -500,6 +527,65 @@ fn answers(
         );
     }
     Ok(())
+}
+
+/// What the deadband at k = 10 % saves in packets and costs in force error, against the same
+/// method without it, over every task and profile.
+fn deadband_answer(
+    matrix: &Matrix,
+    sums: &BTreeMap<(usize, usize, usize), Summary>,
+    md: &mut String,
+) {
+    let method = |name: &str| matrix.methods.iter().position(|m| m.name == name);
+    md.push_str(
+        "**Perceptual deadband, k = 10 %** (against the same method without it, over every \
+         task and profile where both are stable in every seed: a force error beside an \
+         unstable trial's measures the instability, not the deadband):\n\n",
+    );
+    let mut any_db = false;
+    for (mi, m) in matrix.methods.iter().enumerate() {
+        if (m.weber_fraction() - 0.1).abs() > 1e-9 {
+            continue;
+        }
+        let Some(base) = method(m.base_name()) else {
+            continue;
+        };
+        any_db = true;
+        let (mut reduction, mut ratio, mut n, mut pairs) = (0.0, 0.0, 0_u32, 0_u32);
+        for t in 0..matrix.tasks.len() {
+            for p in 0..matrix.profiles.len() {
+                if let (Some(d), Some(b)) = (sums.get(&(t, p, mi)), sums.get(&(t, p, base))) {
+                    pairs += 1;
+                    if d.all_stable() && b.all_stable() {
+                        reduction += d.packet_reduction;
+                        ratio += d.force_aligned_n / b.force_aligned_n.max(1e-9);
+                        n += 1;
+                    }
+                }
+            }
+        }
+        let _ = if n > 0 {
+            let (reduction, ratio) = (100.0 * reduction / f64::from(n), ratio / f64::from(n));
+            writeln!(
+                md,
+                "- `{}`: {reduction:.1} % fewer packets (goal ≥ 85 %: {}), aligned force error {ratio:.2}× that of `{}` (goal ≤ 2×: {}); {n} of {pairs} task–profile pairs.",
+                m.name,
+                if reduction >= 85.0 { "met" } else { "missed" },
+                m.base_name(),
+                if ratio <= 2.0 { "met" } else { "missed" }
+            )
+        } else {
+            writeln!(
+                md,
+                "- `{}`: not answered: no task–profile pair where it and `{}` are both stable.",
+                m.name,
+                m.base_name()
+            )
+        };
+    }
+    if !any_db {
+        md.push_str("- not answered: no method with `+db10` and its base method in the matrix.\n");
+    }
 }
 
 /// Colours of the plot lines, one per method.

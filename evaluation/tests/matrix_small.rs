@@ -127,8 +127,5 @@ fn every_shipped_matrix_loads() {
             n += 1;
         }
     }
-    assert_eq!(
-        n, 3,
-        "matrix.toml, matrix-small.toml and matrix-soft-hand.toml"
-    );
+    assert_eq!(n, 2, "matrix.toml and matrix-small.toml");
 }

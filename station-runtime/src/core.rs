@@ -628,14 +628,7 @@ impl<D: Device> StationCore<D> {
             remote_used.velocity_m_s = est.velocity_m_s;
             cdob_round_trip_ticks = est.round_trip_ticks;
         }
-        // 4. Alignment: entering `Aligning` captures the offset to pull out.
-        let state_before = self.supervisor.state();
-        if state_before == SafetyState::Aligning && self.last_state != SafetyState::Aligning {
-            self.align_offset_m = self.differential_m(&local, &remote_used);
-            if let Some(w) = self.wave.as_mut() {
-                w.reset();
-            }
-        }
+        // 4. The law, with the alignment ramp (0 → 1 while aligning).
         let ramp = self.supervisor.ramp(now_s);
         let (a_local, a_slave) = if self.wave.is_some() {
             (self.wave_reference(&local, ramp), None)
@@ -669,7 +662,21 @@ impl<D: Device> StationCore<D> {
             current_ref_a: current,
             e_stop,
         });
-        if !state_applies_remote(state) {
+        // 5b. Entering `Aligning` (the supervisor decides it in `update`, so after this
+        // period's law was computed): capture the offset the ramp pulls out from the next period
+        // on, restart the wave channel where the devices are (a held wave integrated into the
+        // slave's commanded position all through the hold), and hold for this one period, whose
+        // law had neither.
+        let entering_alignment =
+            state == SafetyState::Aligning && self.last_state != SafetyState::Aligning;
+        if entering_alignment {
+            self.align_offset_m = self.differential_m(&local, &remote_used);
+            if let Some(w) = self.wave.as_mut() {
+                w.reset();
+            }
+        }
+        let applies_law = state_applies_remote(state) && !entering_alignment;
+        if !applies_law {
             if state != self.last_state {
                 self.hold_position_m = q;
             }
@@ -712,9 +719,7 @@ impl<D: Device> StationCore<D> {
             self.seq = self.seq.wrapping_add(1);
         }
         // The reference this period applied is what the next measurement reflects.
-        if state_applies_remote(state)
-            && let Some(p) = played
-        {
+        if applies_law && let Some(p) = played {
             self.applied_seq = Some(p.seq);
         }
         PeriodOutput {
