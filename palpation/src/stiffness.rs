@@ -108,8 +108,9 @@ fn line(points: impl Iterator<Item = (f64, f64)> + Clone) -> Option<(f64, f64)> 
 }
 
 /// The stiffness index of a push recorded as deformation from first contact `position_m` and
-/// reaction force `force_n` (same length, any order; the loading part of the push: pass the
-/// samples up to the deepest point), with `sections` minor stiffnesses.
+/// reaction force `force_n` (same length, in time order), with `sections` minor stiffnesses.
+/// Only the loading part counts: the samples up to the deepest point (a tissue relaxes and
+/// unloads along another curve on the way back).
 ///
 /// # Errors
 /// [`StiffnessError`].
@@ -134,10 +135,18 @@ pub fn stiffness_index(
     if sections == 0 {
         return Err(StiffnessError::NoSections);
     }
-    let q_max = position_m.iter().copied().fold(0.0, f64::max);
+    let deepest = position_m
+        .iter()
+        .enumerate()
+        .fold(None, |best: Option<(usize, f64)>, (i, q)| match best {
+            Some((_, b)) if b >= *q => best,
+            _ => Some((i, *q)),
+        });
+    let (deepest, q_max) = deepest.unwrap_or((0, 0.0));
     if q_max <= 0.0 {
         return Err(StiffnessError::NoDeformation { max_m: q_max });
     }
+    let (position_m, force_n) = (&position_m[..=deepest], &force_n[..=deepest]);
     let dq = q_max / (sections + 1) as f64;
     let half = dq / 2.0;
     // F at each boundary q_1 … q_{m+1} (q_0 = 0 is first contact, F = 0 there).
@@ -247,6 +256,22 @@ mod tests {
             .collect();
         let s = stiffness_index(&q, &noisy, 10).unwrap();
         assert!((s.k_tilde_n_per_m - 1.46).abs() < 0.01 * 1.46, "{s:?}");
+    }
+
+    #[test]
+    fn the_retraction_after_the_deepest_point_is_left_out() {
+        // Load at 1.46 N/m to 500 µm, then unload along a softer curve back to 0.
+        let (mut q, mut f) = push(500e-6, 0.1e-6, |q| 1.46 * q);
+        let (back_q, back_f): (Vec<f64>, Vec<f64>) = (1..=5000)
+            .map(|i| {
+                let q = 500e-6 - f64::from(i) * 0.1e-6;
+                (q, 0.5 * q)
+            })
+            .unzip();
+        q.extend(back_q);
+        f.extend(back_f);
+        let s = stiffness_index(&q, &f, 10).unwrap();
+        assert!((s.k_tilde_n_per_m - 1.46).abs() < 1e-9, "{s:?}");
     }
 
     #[test]

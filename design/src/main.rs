@@ -1,5 +1,8 @@
 //! `telehaptic-design`: design and check disturbance observers and the loops built on them
-//! before running them (thesis §2.3). See `telehaptic-design --help`.
+//! before running them (thesis §2.3), and analyse palpation pushes and cohorts (ch. 5). See
+//! `telehaptic-design --help`.
+
+mod palpation_cmd;
 
 use std::io::Write;
 
@@ -26,7 +29,8 @@ use serde::Serialize;
     name = "telehaptic-design",
     version,
     about = "Design and analyse disturbance observers (DOB/RFOB) and the position and force loops \
-             built on them (thesis ch. 2). Frequencies in rad/s, SI units throughout."
+             built on them (thesis ch. 2-4), and analyse palpation pushes and cohorts (ch. 5). \
+             Frequencies in rad/s, SI units throughout."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -160,6 +164,12 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// The stiffness index of a palpation push (thesis Eqs. 5.6–5.8 and 5.13–5.14): K̃, the
+    /// minor stiffnesses K_j and their trend over the depth.
+    Stiffness(palpation_cmd::StiffnessArgs),
+    /// Compare groups of values (thesis Tables 5.5 and 5.10): Welch's, Student's or the paired
+    /// t-test, or the one-way ANOVA, with the groups' summaries.
+    Stats(palpation_cmd::StatsArgs),
 }
 
 #[derive(Args)]
@@ -925,6 +935,8 @@ fn main() -> Result<()> {
             baseline_g_pd,
             json,
         } => simulate(&observer, seed, baseline_g_pd, json, &mut out)?,
+        Command::Stiffness(args) => palpation_cmd::stiffness(&args, &mut out)?,
+        Command::Stats(args) => palpation_cmd::stats(&args, &mut out)?,
         Command::Bode {
             loop_kind,
             observer,

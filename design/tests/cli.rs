@@ -435,3 +435,129 @@ fn ehts_forceps_and_rig_subcommands_report_json() {
     ]);
     assert_eq!(free["contact_force_rms_n"].as_f64(), Some(0.0));
 }
+
+/// Runs `telehaptic-design` and returns its stdout, asserting success.
+fn ok(args: &[&str]) -> String {
+    let out = design(args);
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+#[test]
+fn stiffness_of_a_linear_spring_push_is_its_stiffness() {
+    // A 10 µm/s push to 500 µm at 1 kHz into a 1.46 N/m spring (Table 5.5's control mean).
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("push.csv");
+    let mut csv = String::from("time_s,position_m,force_n\n");
+    for i in 0..=50_000 {
+        let t = f64::from(i) * 1e-3;
+        let q = 10e-6 * t;
+        csv.push_str(&format!("{t},{q},{}\n", 1.46 * q));
+    }
+    std::fs::write(&path, csv).unwrap();
+    let v: Value = serde_json::from_str(&ok(&[
+        "stiffness",
+        "--csv",
+        path.to_str().unwrap(),
+        "--sections",
+        "5",
+        "--json",
+    ]))
+    .unwrap();
+    for key in [
+        "f_init_n",
+        "q_init_m",
+        "k_tilde_n_per_m",
+        "k_j_n_per_m",
+        "k_j_slope",
+        "k_j_intercept",
+        "sections",
+    ] {
+        assert!(v.get(key).is_some(), "{key} in {v}");
+    }
+    assert!(
+        (v["k_tilde_n_per_m"].as_f64().unwrap() - 1.46).abs() < 1e-9,
+        "{v}"
+    );
+    assert_eq!(v["sections"], 5);
+    assert_eq!(v["k_j_n_per_m"].as_array().unwrap().len(), 5);
+    assert!(v["k_j_slope"].as_f64().unwrap().abs() < 1e-9, "{v}");
+    // The text form names the index.
+    assert!(ok(&["stiffness", "--csv", path.to_str().unwrap()]).contains("1.4600 N/m"));
+}
+
+#[test]
+fn a_push_without_its_columns_is_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("push.csv");
+    std::fs::write(&path, "time_s,depth_m,force_n\n0,0,0\n").unwrap();
+    let out = design(&["stiffness", "--csv", path.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("position_m"), "{err}");
+}
+
+#[test]
+fn stats_agree_with_scipy_through_the_command_line() {
+    // The testis case of palpation's SciPy reference, in the groups file's order.
+    let reference: Value = serde_json::from_str(include_str!(
+        "../../palpation/tests/reference/scipy_stats.json"
+    ))
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    for case in reference["cases"].as_array().unwrap() {
+        let groups = &case["groups"];
+        // serde_json sorts keys; the reference's a, b (and c) are already in order.
+        let path = dir.path().join("groups.json");
+        std::fs::write(&path, groups.to_string()).unwrap();
+        let test = case["test"].as_str().unwrap();
+        let v: Value = serde_json::from_str(&ok(&[
+            "stats",
+            "--groups",
+            path.to_str().unwrap(),
+            "--test",
+            test,
+            "--json",
+        ]))
+        .unwrap();
+        let (ours, scipy) = (
+            v["p_value"].as_f64().unwrap(),
+            case["p_value"].as_f64().unwrap(),
+        );
+        assert!((ours - scipy).abs() < 1e-6, "{test}: {ours} vs {scipy}");
+        assert_eq!(v["test"], test);
+        assert!(v["groups"].as_array().unwrap().len() >= 2);
+    }
+    // Two groups default to Welch's; the first group comes first, whatever its name.
+    let path = dir.path().join("named.json");
+    std::fs::write(
+        &path,
+        r#"{"crypt": [0.40, 0.28, 0.55], "control": [1.46, 1.12, 1.83]}"#,
+    )
+    .unwrap();
+    let v: Value = serde_json::from_str(&ok(&[
+        "stats",
+        "--groups",
+        path.to_str().unwrap(),
+        "--json",
+    ]))
+    .unwrap();
+    assert_eq!(v["test"], "welch");
+    assert_eq!(v["groups"][0]["name"], "crypt");
+    assert!(v["statistic"].as_f64().unwrap() < 0.0, "{v}");
+    // A t-test of three groups is refused with the way out.
+    std::fs::write(&path, r#"{"a": [1, 2], "b": [3, 4], "c": [5, 6]}"#).unwrap();
+    let out = design(&[
+        "stats",
+        "--groups",
+        path.to_str().unwrap(),
+        "--test",
+        "welch",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--test anova"));
+}

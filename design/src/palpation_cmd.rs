@@ -1,0 +1,224 @@
+//! The palpation subcommands (thesis ch. 5): `stiffness` reads a push and prints its stiffness
+//! index, `stats` compares groups of values.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use palpation::stats::{Group, TestResult, one_way_anova, paired, student, welch};
+use palpation::stiffness::{StiffnessIndex, stiffness_index};
+use serde::Deserialize;
+
+/// `telehaptic-design stiffness`.
+#[derive(Args)]
+pub(crate) struct StiffnessArgs {
+    /// A push as CSV with a header and the columns `time_s,position_m,force_n`: position is the
+    /// deformation from first contact (m), force the measured reaction (N). Samples after the
+    /// deepest point (the retraction) are left out.
+    #[arg(long)]
+    csv: PathBuf,
+    /// Number of minor stiffnesses K_j (Eqs. 5.8, 5.14); the push is cut into this many
+    /// sections plus the initial one, of equal depth.
+    #[arg(long, default_value_t = 10)]
+    sections: usize,
+    /// Print JSON: f_init_n, q_init_m, k_tilde_n_per_m, k_j_n_per_m, k_j_slope, k_j_intercept,
+    /// sections.
+    #[arg(long)]
+    json: bool,
+}
+
+/// `telehaptic-design stats`.
+#[derive(Args)]
+pub(crate) struct StatsArgs {
+    /// Groups as a JSON object of arrays of numbers, e.g. `{"control": [...], "crypt": [...]}`;
+    /// the order in the file is the order of the groups (a t statistic is the first minus the
+    /// second).
+    #[arg(long)]
+    groups: PathBuf,
+    /// The test: Welch's by default for two groups, the one-way ANOVA for more.
+    #[arg(long, value_enum)]
+    test: Option<StatTest>,
+    /// Print JSON: test, statistic, df, p_value and the groups' summaries.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum StatTest {
+    Welch,
+    Student,
+    Paired,
+    Anova,
+}
+
+/// A row of the push; `time_s` is required in the header but the index does not use it.
+#[derive(Deserialize)]
+struct PushRow {
+    position_m: f64,
+    force_n: f64,
+}
+
+fn read_push(path: &Path) -> Result<(Vec<f64>, Vec<f64>)> {
+    let mut reader = csv::Reader::from_path(path)
+        .with_context(|| format!("opening the push {}", path.display()))?;
+    let headers = reader.headers()?.clone();
+    for column in ["time_s", "position_m", "force_n"] {
+        if !headers.iter().any(|h| h == column) {
+            bail!(
+                "{}: no column `{column}` in the header ({}); expected time_s,position_m,force_n",
+                path.display(),
+                headers.iter().collect::<Vec<_>>().join(",")
+            );
+        }
+    }
+    let (mut q, mut f) = (Vec::new(), Vec::new());
+    for (i, row) in reader.deserialize::<PushRow>().enumerate() {
+        // Line 1 is the header.
+        let row = row.with_context(|| format!("{}: line {}", path.display(), i + 2))?;
+        q.push(row.position_m);
+        f.push(row.force_n);
+    }
+    if q.is_empty() {
+        bail!("{}: no samples after the header", path.display());
+    }
+    Ok((q, f))
+}
+
+/// Runs `stiffness`.
+pub(crate) fn stiffness(args: &StiffnessArgs, out: &mut impl Write) -> Result<()> {
+    let (q, f) = read_push(&args.csv)?;
+    let s: StiffnessIndex = stiffness_index(&q, &f, args.sections)
+        .with_context(|| format!("the stiffness index of {}", args.csv.display()))?;
+    if args.json {
+        serde_json::to_writer_pretty(&mut *out, &s)?;
+        writeln!(out)?;
+        return Ok(());
+    }
+    writeln!(
+        out,
+        "stiffness index K̃     {:.4} N/m ({} sections of {:.1} µm after the initial one)",
+        s.k_tilde_n_per_m,
+        s.sections,
+        s.q_init_m * 1e6
+    )?;
+    writeln!(
+        out,
+        "initial section       {:.3} µN at {:.1} µm",
+        s.f_init_n * 1e6,
+        s.q_init_m * 1e6
+    )?;
+    writeln!(
+        out,
+        "minor stiffness K_j   {:.4} + {:.4} j N/m (least squares over j)",
+        s.k_j_intercept, s.k_j_slope
+    )?;
+    for (j, k) in s.k_j_n_per_m.iter().enumerate() {
+        writeln!(out, "  K_{:<2} {k:.4} N/m", j + 1)?;
+    }
+    Ok(())
+}
+
+/// A JSON object's entries in the file's order (serde_json's own map sorts its keys).
+struct OrderedGroups(Vec<(String, Vec<f64>)>);
+
+impl<'de> Deserialize<'de> for OrderedGroups {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Visit;
+        impl<'de> serde::de::Visitor<'de> for Visit {
+            type Value = OrderedGroups;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("an object of groups, each an array of numbers")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                mut map: A,
+            ) -> Result<OrderedGroups, A::Error> {
+                let mut groups = Vec::new();
+                while let Some((name, values)) = map.next_entry::<String, Vec<f64>>()? {
+                    groups.push((name, values));
+                }
+                Ok(OrderedGroups(groups))
+            }
+        }
+        d.deserialize_map(Visit)
+    }
+}
+
+/// Runs `stats`.
+pub(crate) fn stats(args: &StatsArgs, out: &mut impl Write) -> Result<()> {
+    let text = std::fs::read_to_string(&args.groups)
+        .with_context(|| format!("reading the groups {}", args.groups.display()))?;
+    let OrderedGroups(data) = serde_json::from_str(&text).with_context(|| {
+        format!(
+            "{}: not a JSON object of arrays of numbers",
+            args.groups.display()
+        )
+    })?;
+    let groups: Vec<Group<'_>> = data
+        .iter()
+        .map(|(name, values)| Group { name, values })
+        .collect();
+    let test = args.test.unwrap_or(if groups.len() > 2 {
+        StatTest::Anova
+    } else {
+        StatTest::Welch
+    });
+    let two = || -> Result<(Group<'_>, Group<'_>)> {
+        match groups.as_slice() {
+            [a, b] => Ok((*a, *b)),
+            _ => bail!(
+                "a t-test compares two groups; {} has {} (use --test anova for more)",
+                args.groups.display(),
+                groups.len()
+            ),
+        }
+    };
+    let result: TestResult = match test {
+        StatTest::Welch => {
+            let (a, b) = two()?;
+            welch(&a, &b)?
+        }
+        StatTest::Student => {
+            let (a, b) = two()?;
+            student(&a, &b)?
+        }
+        StatTest::Paired => {
+            let (a, b) = two()?;
+            paired(&a, &b)?
+        }
+        StatTest::Anova => one_way_anova(&groups)?,
+    };
+    if args.json {
+        serde_json::to_writer_pretty(&mut *out, &result)?;
+        writeln!(out)?;
+        return Ok(());
+    }
+    let df = result
+        .df
+        .iter()
+        .map(|d| format!("{d:.3}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    writeln!(
+        out,
+        "{:?}: statistic {:.4}, df {df}, p = {:.3e}",
+        result.test, result.statistic, result.p_value
+    )?;
+    writeln!(
+        out,
+        "{:<12} {:>4} {:>22} {:>20}",
+        "group", "n", "mean ± SD", "range"
+    )?;
+    for g in &result.groups {
+        writeln!(
+            out,
+            "{:<12} {:>4} {:>22} {:>20}",
+            g.name,
+            g.n,
+            format!("{:.4} ± {:.4}", g.mean, g.sd),
+            format!("{:.4}–{:.4}", g.min, g.max)
+        )?;
+    }
+    Ok(())
+}
