@@ -6,8 +6,10 @@
 //! This crate is the pure part of that: no device, no I/O.
 //!
 //! - [`stiffness`]: the stiffness index `K̃` and the minor stiffnesses `K_j` of one push.
+//! - [`tissue`]: depth-dependent viscoelastic specimens and the cohorts they are drawn from.
 //! - [`stats`]: the group statistics (Welch's, Student's and the paired t-test, the one-way
 //!   ANOVA) with the thesis's group summaries.
 
 pub mod stats;
 pub mod stiffness;
+pub mod tissue;
