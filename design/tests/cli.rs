@@ -12,14 +12,19 @@ fn design(args: &[&str]) -> Output {
         .expect("run telehaptic-design")
 }
 
-fn json(args: &[&str]) -> Value {
+/// Runs `telehaptic-design` and returns its stdout, asserting success.
+fn ok(args: &[&str]) -> String {
     let out = design(args);
     assert!(
         out.status.success(),
         "{args:?}: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    serde_json::from_slice(&out.stdout).expect("valid JSON")
+    String::from_utf8(out.stdout).expect("UTF-8 output")
+}
+
+fn json(args: &[&str]) -> Value {
+    serde_json::from_str(&ok(args)).expect("valid JSON")
 }
 
 fn stderr(out: &Output) -> String {
@@ -436,17 +441,6 @@ fn ehts_forceps_and_rig_subcommands_report_json() {
     assert_eq!(free["contact_force_rms_n"].as_f64(), Some(0.0));
 }
 
-/// Runs `telehaptic-design` and returns its stdout, asserting success.
-fn ok(args: &[&str]) -> String {
-    let out = design(args);
-    assert!(
-        out.status.success(),
-        "{args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
-}
-
 #[test]
 fn stiffness_of_a_linear_spring_push_is_its_stiffness() {
     // A 10 µm/s push to 500 µm at 1 kHz into a 1.46 N/m spring (Table 5.5's control mean).
@@ -459,15 +453,14 @@ fn stiffness_of_a_linear_spring_push_is_its_stiffness() {
         csv.push_str(&format!("{t},{q},{}\n", 1.46 * q));
     }
     std::fs::write(&path, csv).unwrap();
-    let v: Value = serde_json::from_str(&ok(&[
+    let v: Value = json(&[
         "stiffness",
         "--csv",
         path.to_str().unwrap(),
         "--sections",
         "5",
         "--json",
-    ]))
-    .unwrap();
+    ]);
     for key in [
         "f_init_n",
         "q_init_m",
@@ -515,15 +508,14 @@ fn stats_agree_with_scipy_through_the_command_line() {
         let path = dir.path().join("groups.json");
         std::fs::write(&path, groups.to_string()).unwrap();
         let test = case["test"].as_str().unwrap();
-        let v: Value = serde_json::from_str(&ok(&[
+        let v: Value = json(&[
             "stats",
             "--groups",
             path.to_str().unwrap(),
             "--test",
             test,
             "--json",
-        ]))
-        .unwrap();
+        ]);
         let (ours, scipy) = (
             v["p_value"].as_f64().unwrap(),
             case["p_value"].as_f64().unwrap(),
@@ -539,13 +531,7 @@ fn stats_agree_with_scipy_through_the_command_line() {
         r#"{"crypt": [0.40, 0.28, 0.55], "control": [1.46, 1.12, 1.83]}"#,
     )
     .unwrap();
-    let v: Value = serde_json::from_str(&ok(&[
-        "stats",
-        "--groups",
-        path.to_str().unwrap(),
-        "--json",
-    ]))
-    .unwrap();
+    let v: Value = json(&["stats", "--groups", path.to_str().unwrap(), "--json"]);
     assert_eq!(v["test"], "welch");
     assert_eq!(v["groups"][0]["name"], "crypt");
     assert!(v["statistic"].as_f64().unwrap() < 0.0, "{v}");
