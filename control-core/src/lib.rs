@@ -12,6 +12,8 @@
 //! - [`ehts`]: the electro-hydraulic transmission, its losses and their identification
 //!   (Eq. 4.1–4.10, §4.2.4);
 //! - [`forceps`]: the slider-crank forceps' kinematics and grasp-force mapping (Eq. 4.11–4.18);
+//! - [`measurement_rig`]: the palpation device's probe controller (Table 5.1) and XYZ stage
+//!   (Eq. 5.15–5.24, Table 5.7);
 //! - [`bilateral`]: 4-channel bilateral control in modal space, scaled and oblique (ch. 3);
 //! - [`compensation`]: delay compensation (CDOB with echo re-basing);
 //! - [`passivity`]: the time-domain passivity observer and controller on the network;
@@ -32,6 +34,7 @@ pub mod ehts;
 pub mod environment;
 pub mod error;
 pub mod forceps;
+pub mod measurement_rig;
 pub mod observer;
 pub mod passivity;
 pub mod rig;

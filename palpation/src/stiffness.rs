@@ -93,7 +93,7 @@ pub struct StiffnessIndex {
 }
 
 /// The least-squares line `y ≈ a + b x`: `(a, b)`, or `None` if the `x` do not spread.
-fn line(points: impl Iterator<Item = (f64, f64)> + Clone) -> Option<(f64, f64)> {
+pub(crate) fn line(points: impl Iterator<Item = (f64, f64)> + Clone) -> Option<(f64, f64)> {
     let n = points.clone().count() as f64;
     let (mx, my) = points
         .clone()

@@ -9,7 +9,7 @@ use std::path::Path;
 use mcap::read::Options;
 
 use crate::RecordingError;
-use crate::record::{EVENTS_TOPIC, PERIOD_FIELDS, STATE_TOPIC};
+use crate::record::{EVENTS_TOPIC, PALPATION_FIELDS, PALPATION_TOPIC, PERIOD_FIELDS, STATE_TOPIC};
 use crate::writer::RecordingMetadata;
 
 /// A JSON message's fields.
@@ -24,6 +24,8 @@ pub struct Recording {
     pub periods: Vec<JsonObject>,
     /// The events channel's messages.
     pub events: Vec<JsonObject>,
+    /// The palpation channel's messages (a palpation trial's only).
+    pub palpation: Vec<JsonObject>,
     /// Whether the file has its footer (the station finished it).
     pub finished: bool,
     /// Why reading stopped early, for an unfinished file.
@@ -70,6 +72,7 @@ pub fn read_recording_bytes(bytes: &[u8]) -> Result<Recording, String> {
         match message.channel.topic.as_str() {
             STATE_TOPIC => recording.periods.push(object),
             EVENTS_TOPIC => recording.events.push(object),
+            PALPATION_TOPIC => recording.palpation.push(object),
             _ => {}
         }
     }
@@ -105,10 +108,27 @@ pub fn read_metadata_prefix(bytes: &[u8]) -> RecordingMetadata {
 /// # Errors
 /// A write failure.
 pub fn write_periods_csv(recording: &Recording, out: impl Write) -> Result<(), csv::Error> {
+    write_csv(&recording.periods, PERIOD_FIELDS, out)
+}
+
+/// Writes the palpation channel as CSV, like [`write_periods_csv`] with the columns of
+/// [`PALPATION_FIELDS`](crate::record::PALPATION_FIELDS).
+///
+/// # Errors
+/// A write failure.
+pub fn write_palpation_csv(recording: &Recording, out: impl Write) -> Result<(), csv::Error> {
+    write_csv(&recording.palpation, PALPATION_FIELDS, out)
+}
+
+fn write_csv(
+    rows: &[JsonObject],
+    fields: &[(&str, crate::record::FieldType)],
+    out: impl Write,
+) -> Result<(), csv::Error> {
     let mut w = csv::Writer::from_writer(out);
-    w.write_record(PERIOD_FIELDS.iter().map(|(name, _)| *name))?;
-    for row in &recording.periods {
-        w.write_record(PERIOD_FIELDS.iter().map(|(name, _)| match row.get(*name) {
+    w.write_record(fields.iter().map(|(name, _)| *name))?;
+    for row in rows {
+        w.write_record(fields.iter().map(|(name, _)| match row.get(*name) {
             None | Some(serde_json::Value::Null) => String::new(),
             Some(serde_json::Value::String(s)) => s.clone(),
             Some(v) => v.to_string(),
@@ -131,8 +151,13 @@ pub fn describe(recording: &Recording) -> String {
         }
         _ => 0.0,
     };
+    let palpation = if recording.palpation.is_empty() {
+        String::new()
+    } else {
+        format!(", {} palpation records", recording.palpation.len())
+    };
     let mut text = format!(
-        "{} periods over {span_s:.3} s, {} safety transitions, {}\n",
+        "{} periods over {span_s:.3} s, {} safety transitions{palpation}, {}\n",
         recording.periods.len(),
         recording.events.len(),
         if recording.finished {

@@ -11,6 +11,11 @@ use serde::Serialize;
 pub const STATE_TOPIC: &str = "/state";
 /// Topic of the safety-transition channel.
 pub const EVENTS_TOPIC: &str = "/events";
+/// Topic of a palpation trial's measurement channel.
+pub const PALPATION_TOPIC: &str = "/palpation";
+/// Metadata record naming a palpation trial's specimens (`specimens`: a JSON array, one object
+/// per specimen with its `group` and model parameters) and settings.
+pub const PALPATION_METADATA: &str = "palpation";
 
 /// One control period of one station, as its control thread saw it (1-DoF, SI units).
 ///
@@ -140,6 +145,77 @@ pub const EVENT_FIELDS: &[(&str, FieldType)] = &[
     ("reason", FieldType::OptionalText),
 ];
 
+/// One recorded instant of a palpation trial (thesis ch. 5): the probe, the force sensor, the
+/// stage and where the measurement protocol is. Recorded every `record_every` control periods;
+/// `probe_position_m` and `force_n` are the means of the readings since the last record (a
+/// boxcar before the decimation, the same window for both), the other values are this
+/// period's.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PalpationRecord {
+    /// Clock at the period's start (ns): `CLOCK_MONOTONIC` live, trial time in virtual time.
+    pub time_ns: u64,
+    /// Control period index since the trial started.
+    pub period: u64,
+    /// How late the period started against its deadline (ns); 0 in virtual time.
+    pub lateness_ns: u64,
+    /// Specimen index (its group and model are in the `palpation` metadata).
+    pub specimen: u32,
+    /// Measurement point index.
+    pub point: u32,
+    /// Pushes completed on this specimen before this one.
+    pub push: u32,
+    /// The protocol's phase (`positioning`, `approach`, `backoff`, `push`, `retract`,
+    /// `stopping`, `done`, `aborted`).
+    pub phase: &'static str,
+    /// The velocity this push runs at (m/s).
+    pub push_velocity_m_s: f64,
+    /// Probe position measured, mean since the last record (m, from home, into the tissue).
+    pub probe_position_m: f64,
+    /// Probe position commanded (m).
+    pub probe_command_m: f64,
+    /// Sensor force, mean since the last record (N).
+    pub force_n: f64,
+    /// Sensor force low-passed at 10 Hz, as the contact detection sees it (N).
+    pub filtered_force_n: f64,
+    /// Where this push detected contact (m), once it has.
+    pub contact_m: Option<f64>,
+    /// Stage work-space position measured (m).
+    pub stage_x_m: f64,
+    /// See `stage_x_m`.
+    pub stage_y_m: f64,
+    /// See `stage_x_m`.
+    pub stage_z_m: f64,
+    /// Current written to the probe's VCM (A).
+    pub current_a: f64,
+    /// A simulated rig's true tissue reaction (N); absent on hardware.
+    pub true_force_n: Option<f64>,
+    /// Why the measurement stopped, once it has.
+    pub fault: Option<&'static str>,
+}
+
+/// Every [`PalpationRecord`] field in declaration order, with its type.
+pub const PALPATION_FIELDS: &[(&str, FieldType)] = &[
+    ("time_ns", FieldType::Number),
+    ("period", FieldType::Number),
+    ("lateness_ns", FieldType::Number),
+    ("specimen", FieldType::Number),
+    ("point", FieldType::Number),
+    ("push", FieldType::Number),
+    ("phase", FieldType::Text),
+    ("push_velocity_m_s", FieldType::Number),
+    ("probe_position_m", FieldType::Number),
+    ("probe_command_m", FieldType::Number),
+    ("force_n", FieldType::Number),
+    ("filtered_force_n", FieldType::Number),
+    ("contact_m", FieldType::OptionalNumber),
+    ("stage_x_m", FieldType::Number),
+    ("stage_y_m", FieldType::Number),
+    ("stage_z_m", FieldType::Number),
+    ("current_a", FieldType::Number),
+    ("true_force_n", FieldType::OptionalNumber),
+    ("fault", FieldType::OptionalText),
+];
+
 /// The JSON Schema (draft 2020-12) of an object with `fields`, all required.
 #[must_use]
 pub fn json_schema(title: &str, fields: &[(&str, FieldType)]) -> String {
@@ -187,6 +263,31 @@ pub(crate) fn example_record(period: u64) -> PeriodRecord {
 }
 
 #[cfg(test)]
+pub(crate) fn example_palpation(period: u64) -> PalpationRecord {
+    PalpationRecord {
+        time_ns: period * 100_000,
+        period,
+        lateness_ns: 0,
+        specimen: 1,
+        point: 2,
+        push: 0,
+        phase: "push",
+        push_velocity_m_s: 10e-6,
+        probe_position_m: 300e-6,
+        probe_command_m: 300.1e-6,
+        force_n: 0.1e-3,
+        filtered_force_n: 0.09e-3,
+        contact_m: Some(200e-6),
+        stage_x_m: 0.0,
+        stage_y_m: 1e-3,
+        stage_z_m: 0.0,
+        current_a: 0.01,
+        true_force_n: Some(0.1e-3),
+        fault: None,
+    }
+}
+
+#[cfg(test)]
 mod tests {
     use super::*;
 
@@ -215,6 +316,9 @@ mod tests {
         };
         let json = serde_json::to_string(&event).unwrap();
         let names: Vec<&str> = EVENT_FIELDS.iter().map(|(n, _)| *n).collect();
+        assert_eq!(keys_in_order(&json), names);
+        let json = serde_json::to_string(&example_palpation(3)).unwrap();
+        let names: Vec<&str> = PALPATION_FIELDS.iter().map(|(n, _)| *n).collect();
         assert_eq!(keys_in_order(&json), names);
     }
 

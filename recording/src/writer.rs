@@ -18,8 +18,8 @@ use serde::Serialize;
 
 use crate::RecordingError;
 use crate::record::{
-    EVENT_FIELDS, EVENTS_TOPIC, PERIOD_FIELDS, PeriodRecord, STATE_TOPIC, TransitionEvent,
-    json_schema,
+    EVENT_FIELDS, EVENTS_TOPIC, PALPATION_FIELDS, PALPATION_TOPIC, PERIOD_FIELDS, PalpationRecord,
+    PeriodRecord, STATE_TOPIC, TransitionEvent, json_schema,
 };
 
 /// The longest a record may wait in the writer before it is on disk in a closed chunk.
@@ -39,6 +39,8 @@ pub struct WriterCounts {
     pub periods: u64,
     /// Events written.
     pub events: u64,
+    /// Palpation records written.
+    pub palpation: u64,
     /// Flushes (closed chunks).
     pub flushes: u64,
 }
@@ -49,6 +51,7 @@ pub struct RecordingWriter {
     path: PathBuf,
     state_channel: u16,
     events_channel: u16,
+    palpation_channel: u16,
     buf: Vec<u8>,
     counts: WriterCounts,
 }
@@ -97,12 +100,23 @@ impl RecordingWriter {
                 json_schema("TransitionEvent", EVENT_FIELDS).as_bytes(),
             )
             .map_err(m)?;
+        let palpation_schema = mcap
+            .add_schema(
+                "telehaptic.PalpationRecord",
+                "jsonschema",
+                json_schema("PalpationRecord", PALPATION_FIELDS).as_bytes(),
+            )
+            .map_err(m)?;
         let no_meta = BTreeMap::new();
         let state_channel = mcap
             .add_channel(state_schema, STATE_TOPIC, "json", &no_meta)
             .map_err(m)?;
         let events_channel = mcap
             .add_channel(events_schema, EVENTS_TOPIC, "json", &no_meta)
+            .map_err(m)?;
+        // Every recording declares the palpation channel; only a palpation trial writes to it.
+        let palpation_channel = mcap
+            .add_channel(palpation_schema, PALPATION_TOPIC, "json", &no_meta)
             .map_err(m)?;
         for (name, entries) in metadata {
             mcap.write_metadata(&Metadata {
@@ -116,6 +130,7 @@ impl RecordingWriter {
             path: path.to_owned(),
             state_channel,
             events_channel,
+            palpation_channel,
             buf: Vec::with_capacity(1024),
             counts: WriterCounts::default(),
         };
@@ -187,6 +202,21 @@ impl RecordingWriter {
             event,
         )?;
         self.counts.events += 1;
+        Ok(())
+    }
+
+    /// Appends one palpation record.
+    ///
+    /// # Errors
+    /// A write failure.
+    pub fn write_palpation(&mut self, record: &PalpationRecord) -> Result<(), RecordingError> {
+        self.write_json(
+            self.palpation_channel,
+            self.counts.palpation as u32,
+            record.time_ns,
+            record,
+        )?;
+        self.counts.palpation += 1;
         Ok(())
     }
 

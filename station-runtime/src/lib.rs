@@ -17,6 +17,8 @@
 //!   impaired link, deterministic per seed, faster than real time.
 //!
 //! - [`station`]: what both station binaries do (config, command line, Zenoh, live run).
+//! - [`palpation`]: the slave's palpation trial (thesis ch. 5) — the measurement device behind
+//!   a rig trait, the protocol on the control thread, virtual-time and live runs, recorded.
 
 pub mod core;
 pub mod device;
@@ -24,6 +26,7 @@ pub mod handshake;
 pub mod histogram;
 pub mod live;
 pub mod metrics;
+pub mod palpation;
 pub mod rt;
 pub mod scenario;
 pub mod sim;

@@ -181,7 +181,7 @@ pub struct TimingSummary {
 }
 
 impl TimingSummary {
-    fn from(t: &LoopTiming) -> Self {
+    pub(crate) fn from(t: &LoopTiming) -> Self {
         let us = |ns: u64| ns as f64 / 1e3;
         let periods = t.step.count();
         Self {
