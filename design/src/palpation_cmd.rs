@@ -1,13 +1,17 @@
-//! The palpation subcommands (thesis ch. 5): `stiffness` reads a push and prints its stiffness
-//! index, `stats` compares groups of values.
+//! The palpation subcommands (thesis ch. 5): `stiffness` reads a push (CSV) or a whole
+//! palpation trial's recording (MCAP) and prints the stiffness indexes, `stats` compares groups
+//! of values.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
+use palpation::analysis::analyse_recorded;
 use palpation::stats::{Group, TestResult, one_way_anova, paired, student, welch};
 use palpation::stiffness::{StiffnessIndex, stiffness_index};
+use recording::read::read_recording;
+use recording::record::PALPATION_METADATA;
 use serde::Deserialize;
 
 /// `telehaptic-design stiffness`.
@@ -16,8 +20,19 @@ pub(crate) struct StiffnessArgs {
     /// A push as CSV with a header and the columns `time_s,position_m,force_n`: position is the
     /// deformation from first contact (m), force the measured reaction (N). Samples after the
     /// deepest point (the retraction) are left out.
+    #[arg(
+        long,
+        required_unless_present = "recording",
+        conflicts_with = "recording"
+    )]
+    csv: Option<PathBuf>,
+    /// A palpation trial's recording (`slave-station --palpation`): every push's index, each
+    /// specimen's mean over its points against its model, the groups compared (Welch for two,
+    /// ANOVA for more) and the viscosity check where a point was pushed at several velocities.
+    /// JSON: `pushes` (each with the fields of a CSV push plus specimen, point, velocity_m_s,
+    /// contact_m), `failed`, `specimens`, `groups`, `test`, `k_j_slope_test`, `viscosity`.
     #[arg(long)]
-    csv: PathBuf,
+    recording: Option<PathBuf>,
     /// Number of minor stiffnesses K_j (Eqs. 5.8, 5.14); the push is cut into this many
     /// sections plus the initial one, of equal depth.
     #[arg(long, default_value_t = 10)]
@@ -87,9 +102,14 @@ fn read_push(path: &Path) -> Result<(Vec<f64>, Vec<f64>)> {
 
 /// Runs `stiffness`.
 pub(crate) fn stiffness(args: &StiffnessArgs, out: &mut impl Write) -> Result<()> {
-    let (q, f) = read_push(&args.csv)?;
+    let csv = match (&args.csv, &args.recording) {
+        (Some(csv), _) => csv,
+        (None, Some(recording)) => return stiffness_of_recording(recording, args, out),
+        (None, None) => bail!("give --csv or --recording"),
+    };
+    let (q, f) = read_push(csv)?;
     let s: StiffnessIndex = stiffness_index(&q, &f, args.sections)
-        .with_context(|| format!("the stiffness index of {}", args.csv.display()))?;
+        .with_context(|| format!("the stiffness index of {}", csv.display()))?;
     if args.json {
         serde_json::to_writer_pretty(&mut *out, &s)?;
         writeln!(out)?;
@@ -115,6 +135,99 @@ pub(crate) fn stiffness(args: &StiffnessArgs, out: &mut impl Write) -> Result<()
     )?;
     for (j, k) in s.k_j_n_per_m.iter().enumerate() {
         writeln!(out, "  K_{:<2} {k:.4} N/m", j + 1)?;
+    }
+    Ok(())
+}
+
+fn stiffness_of_recording(path: &Path, args: &StiffnessArgs, out: &mut impl Write) -> Result<()> {
+    let rec = read_recording(path)?;
+    let a = analyse_recorded(
+        &rec.palpation,
+        rec.metadata.get(PALPATION_METADATA),
+        args.sections,
+        0,
+    )
+    .with_context(|| format!("analysing {}", path.display()))?;
+    if args.json {
+        serde_json::to_writer_pretty(&mut *out, &a)?;
+        writeln!(out)?;
+        return Ok(());
+    }
+    writeln!(
+        out,
+        "{} pushes analysed, {} failed{}",
+        a.pushes.len(),
+        a.failed.len(),
+        if rec.finished {
+            ""
+        } else {
+            " (recording not finished: read to its last flush)"
+        }
+    )?;
+    for f in &a.failed {
+        writeln!(
+            out,
+            "  specimen {} point {}: {}",
+            f.specimen, f.point, f.reason
+        )?;
+    }
+    writeln!(
+        out,
+        "specimen  group            points  K̃ (N/m)   model (N/m)  error    K_j slope"
+    )?;
+    for s in &a.specimens {
+        let (model, err) = match s.model_index_n_per_m {
+            Some(m) => (
+                format!("{m:.4}"),
+                format!("{:+.2} %", 100.0 * (s.k_tilde_n_per_m / m - 1.0)),
+            ),
+            None => ("-".into(), "-".into()),
+        };
+        writeln!(
+            out,
+            "{:<9} {:<16} {:<7} {:<9.4} {:<12} {:<8} {:.5}",
+            s.specimen, s.group, s.points, s.k_tilde_n_per_m, model, err, s.k_j_slope
+        )?;
+    }
+    for g in &a.groups {
+        writeln!(
+            out,
+            "group {:<16} n = {:<3} K̃ {:.4} ± {:.4} N/m (range {:.4}–{:.4})",
+            g.name, g.n, g.mean, g.sd, g.min, g.max
+        )?;
+    }
+    for (what, t) in [("K̃", &a.test), ("K_j slope", &a.k_j_slope_test)] {
+        if let Some(t) = t {
+            writeln!(
+                out,
+                "{what}: {} statistic {:.4}, p = {:.3e}",
+                format!("{:?}", t.test).to_lowercase(),
+                t.statistic,
+                t.p_value
+            )?;
+        }
+    }
+    for v in &a.viscosity {
+        let g: Vec<String> = v
+            .check
+            .velocities_m_s
+            .iter()
+            .zip(&v.check.impedance_n_per_m)
+            .map(|(v, g)| format!("{:.0} µm/s: {g:.4}", v * 1e6))
+            .collect();
+        writeln!(
+            out,
+            "viscosity, specimen {} point {}: G (N/m) {}; {}; damping {:.4} N·s/m",
+            v.specimen,
+            v.point,
+            g.join(", "),
+            if v.check.rises_with_velocity {
+                "rises with velocity"
+            } else {
+                "does NOT rise with velocity"
+            },
+            v.check.damping_n_s_per_m
+        )?;
     }
     Ok(())
 }

@@ -55,6 +55,90 @@ pub struct AnalysisSettings {
     pub max_deformation_m: f64,
     /// Minor stiffnesses per push.
     pub sections: usize,
+    /// Points of each push's position–force curve kept for plots (0: none).
+    pub curve_points: usize,
+}
+
+/// A recording that cannot be analysed as a palpation trial.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum AnalysisError {
+    /// No palpation records.
+    #[error("no palpation records: this is not a palpation trial's recording")]
+    NotPalpation,
+    /// The `palpation` metadata lacks an entry or holds a bad one.
+    #[error("the recording's palpation metadata: {0}")]
+    Metadata(String),
+    /// A record does not have the palpation fields.
+    #[error("palpation record {index}: {why}")]
+    Record {
+        /// Which record.
+        index: usize,
+        /// Why.
+        why: String,
+    },
+}
+
+/// The settings a palpation trial stored in its recording's `palpation` metadata.
+#[derive(Deserialize)]
+struct StoredTrial {
+    protocol: StoredProtocol,
+}
+
+#[derive(Deserialize)]
+struct StoredProtocol {
+    max_deformation_m: f64,
+}
+
+/// Analyses a recorded trial: its `/palpation` channel's `rows` and its `palpation` metadata
+/// (`specimens`, `trial`, `contact_threshold_n`), with `sections` minor stiffnesses and
+/// `curve_points` curve points per push.
+///
+/// # Errors
+/// [`AnalysisError`].
+pub fn analyse_recorded(
+    rows: &[serde_json::Map<String, serde_json::Value>],
+    metadata: Option<&BTreeMap<String, String>>,
+    sections: usize,
+    curve_points: usize,
+) -> Result<TrialAnalysis, AnalysisError> {
+    if rows.is_empty() {
+        return Err(AnalysisError::NotPalpation);
+    }
+    let meta = metadata.ok_or_else(|| AnalysisError::Metadata("missing".into()))?;
+    let entry = |key: &str| {
+        meta.get(key)
+            .ok_or_else(|| AnalysisError::Metadata(format!("no `{key}` entry")))
+    };
+    let bad =
+        |key: &str, e: &dyn std::fmt::Display| AnalysisError::Metadata(format!("`{key}`: {e}"));
+    let info: Vec<SpecimenInfo> =
+        serde_json::from_str(entry("specimens")?).map_err(|e| bad("specimens", &e))?;
+    let trial: StoredTrial = serde_json::from_str(entry("trial")?).map_err(|e| bad("trial", &e))?;
+    let threshold: f64 = entry("contact_threshold_n")?
+        .parse()
+        .map_err(|e| bad("contact_threshold_n", &e))?;
+    let samples = rows
+        .iter()
+        .enumerate()
+        .map(|(index, r)| {
+            PushSample::deserialize(serde_json::Value::Object(r.clone())).map_err(|e| {
+                AnalysisError::Record {
+                    index,
+                    why: e.to_string(),
+                }
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(analyse(
+        &samples,
+        &info,
+        &AnalysisSettings {
+            contact_threshold_n: threshold,
+            max_deformation_m: trial.protocol.max_deformation_m,
+            sections,
+            curve_points,
+        },
+    ))
 }
 
 /// One push's result.
@@ -71,8 +155,9 @@ pub struct PushResult {
     /// Its stiffness index.
     #[serde(flatten)]
     pub index: StiffnessIndex,
-    /// The deformation (m from first contact) and force (N) it was read from, every
-    /// `plot_every`-th sample, for plots.
+    /// The deformation (m from first contact) and force (N) it was read from, thinned to
+    /// [`AnalysisSettings::curve_points`], for plots.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
     pub curve: Vec<[f64; 2]>,
 }
 
@@ -136,9 +221,6 @@ pub struct TrialAnalysis {
     /// Points pushed at several velocities.
     pub viscosity: Vec<PointViscosity>,
 }
-
-/// Most curve points kept per push.
-const CURVE_POINTS: usize = 400;
 
 struct Cut {
     specimen: u32,
@@ -227,7 +309,17 @@ pub fn analyse(
             };
         match index_from(c, aligned.contact_m, settings) {
             Ok((index, q, f)) => {
-                let every = (q.len() / CURVE_POINTS).max(1);
+                let curve = match q.len().checked_div(settings.curve_points) {
+                    None => Vec::new(),
+                    Some(every) => {
+                        let every = every.max(1);
+                        q.iter()
+                            .zip(&f)
+                            .step_by(every)
+                            .map(|(q, f)| [*q, *f])
+                            .collect()
+                    }
+                };
                 by_point
                     .entry((c.specimen, c.point))
                     .or_default()
@@ -238,12 +330,7 @@ pub fn analyse(
                     velocity_m_s: c.velocity_m_s,
                     contact_m: aligned.contact_m,
                     index,
-                    curve: q
-                        .iter()
-                        .zip(&f)
-                        .step_by(every)
-                        .map(|(q, f)| [*q, *f])
-                        .collect(),
+                    curve,
                 });
             }
             Err(e) => failed.push(fail(e)),
@@ -406,6 +493,7 @@ mod tests {
             contact_threshold_n: 5e-6,
             max_deformation_m: 500e-6,
             sections: 10,
+            curve_points: 50,
         };
         let soft = Specimen::with_index(0.4, 0.1, 500e-6, 0.05).unwrap();
         let soft2 = Specimen::with_index(0.42, 0.1, 500e-6, 0.05).unwrap();
@@ -430,6 +518,7 @@ mod tests {
         let a = analyse(&all, &info, &settings);
         assert!(a.failed.is_empty(), "{:?}", a.failed);
         assert_eq!(a.pushes.len(), 6);
+        assert!(a.pushes.iter().all(|p| (50..=100).contains(&p.curve.len())));
         for (s, truth) in a.specimens.iter().zip(all_four) {
             let k = truth.stiffness_index_n_per_m();
             assert!(

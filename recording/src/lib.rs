@@ -43,7 +43,7 @@ mod tests {
     use std::collections::BTreeMap;
 
     use crate::read::{read_recording, write_periods_csv};
-    use crate::record::{TransitionEvent, example_record};
+    use crate::record::{TransitionEvent, example_palpation, example_record};
     use crate::writer::RecordingWriter;
 
     fn metadata() -> crate::writer::RecordingMetadata {
@@ -128,6 +128,32 @@ mod tests {
         assert_eq!(cell("period"), "3");
         assert_eq!(cell("position_m").parse::<f64>().unwrap(), 1e-3);
         assert!(lines.next().is_none());
+    }
+
+    #[test]
+    fn a_palpation_recording_reads_back_its_channel_and_exports_it_as_csv() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("p.mcap");
+        let mut w = RecordingWriter::create(&path, &metadata()).unwrap();
+        for p in 0..300 {
+            w.write_palpation(&example_palpation(p)).unwrap();
+        }
+        assert_eq!(w.finish().unwrap().palpation, 300);
+        let r = read_recording(&path).unwrap();
+        assert_eq!((r.periods.len(), r.palpation.len()), (0, 300));
+        assert_eq!(r.palpation[7]["period"], 7);
+        assert_eq!(r.palpation[0]["phase"], "push");
+        assert_eq!(r.palpation[0]["fault"], serde_json::Value::Null);
+        let mut out = Vec::new();
+        write_periods_csv(&r, &mut out).unwrap();
+        let text = String::from_utf8(out).unwrap();
+        let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+        let names: Vec<&str> = crate::record::PALPATION_FIELDS
+            .iter()
+            .map(|f| f.0)
+            .collect();
+        assert_eq!(header, names);
+        assert_eq!(text.lines().count(), 301);
     }
 
     #[test]

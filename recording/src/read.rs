@@ -102,22 +102,19 @@ pub fn read_metadata_prefix(bytes: &[u8]) -> RecordingMetadata {
     metadata
 }
 
-/// Writes the state channel as CSV: one row per period, the columns of
-/// [`PERIOD_FIELDS`](crate::record::PERIOD_FIELDS) in order, empty cells for nulls.
+/// Writes the recording as CSV: one row per period of the state channel, the columns of
+/// [`PERIOD_FIELDS`](crate::record::PERIOD_FIELDS) in order, empty cells for nulls. A palpation
+/// trial's recording has no state channel: its palpation channel is written instead, with the
+/// columns of [`PALPATION_FIELDS`](crate::record::PALPATION_FIELDS).
 ///
 /// # Errors
 /// A write failure.
 pub fn write_periods_csv(recording: &Recording, out: impl Write) -> Result<(), csv::Error> {
-    write_csv(&recording.periods, PERIOD_FIELDS, out)
-}
-
-/// Writes the palpation channel as CSV, like [`write_periods_csv`] with the columns of
-/// [`PALPATION_FIELDS`](crate::record::PALPATION_FIELDS).
-///
-/// # Errors
-/// A write failure.
-pub fn write_palpation_csv(recording: &Recording, out: impl Write) -> Result<(), csv::Error> {
-    write_csv(&recording.palpation, PALPATION_FIELDS, out)
+    if recording.periods.is_empty() && !recording.palpation.is_empty() {
+        write_csv(&recording.palpation, PALPATION_FIELDS, out)
+    } else {
+        write_csv(&recording.periods, PERIOD_FIELDS, out)
+    }
 }
 
 fn write_csv(

@@ -757,38 +757,40 @@ impl<R: PalpationRig> PalpationCore<R> {
             self.window_count += 1;
         }
         let finished = matches!(cmd.phase, Phase::Aborted) || (cmd.phase == Phase::Done);
-        let record = (self.period.is_multiple_of(u64::from(self.record_every)) || finished).then(|| {
-            let (force_n, position_m) = if self.window_count > 0 {
-                let n = f64::from(self.window_count);
-                (self.force_sum_n / n, self.position_sum_m / n)
-            } else {
-                (reading.force_n, probe_m)
-            };
-            self.force_sum_n = 0.0;
-            self.position_sum_m = 0.0;
-            self.window_count = 0;
-            PalpationRecord {
-                time_ns,
-                period: self.period,
-                lateness_ns,
-                specimen: self.specimen,
-                point: cmd.point as u32,
-                push: cmd.pushes_done as u32,
-                phase: cmd.phase.name(),
-                push_velocity_m_s: self.measurement.protocol().velocities_m_s[cmd.velocity_index],
-                probe_position_m: position_m,
-                probe_command_m: cmd.probe_position_m,
-                force_n,
-                filtered_force_n: cmd.filtered_force_n,
-                contact_m: cmd.contact_m,
-                stage_x_m: stage_m[0],
-                stage_y_m: stage_m[1],
-                stage_z_m: stage_m[2],
-                current_a: probe_current_a,
-                true_force_n: self.rig.true_force_n(),
-                fault: cmd.fault.map(|f| f.name()),
-            }
-        });
+        let record =
+            (self.period.is_multiple_of(u64::from(self.record_every)) || finished).then(|| {
+                let (force_n, position_m) = if self.window_count > 0 {
+                    let n = f64::from(self.window_count);
+                    (self.force_sum_n / n, self.position_sum_m / n)
+                } else {
+                    (reading.force_n, probe_m)
+                };
+                self.force_sum_n = 0.0;
+                self.position_sum_m = 0.0;
+                self.window_count = 0;
+                PalpationRecord {
+                    time_ns,
+                    period: self.period,
+                    lateness_ns,
+                    specimen: self.specimen,
+                    point: cmd.point as u32,
+                    push: cmd.pushes_done as u32,
+                    phase: cmd.phase.name(),
+                    push_velocity_m_s: self.measurement.protocol().velocities_m_s
+                        [cmd.velocity_index],
+                    probe_position_m: position_m,
+                    probe_command_m: cmd.probe_position_m,
+                    force_n,
+                    filtered_force_n: cmd.filtered_force_n,
+                    contact_m: cmd.contact_m,
+                    stage_x_m: stage_m[0],
+                    stage_y_m: stage_m[1],
+                    stage_z_m: stage_m[2],
+                    current_a: probe_current_a,
+                    true_force_n: self.rig.true_force_n(),
+                    fault: cmd.fault.map(|f| f.name()),
+                }
+            });
         self.period += 1;
         PalpationStep {
             record,

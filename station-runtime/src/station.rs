@@ -25,6 +25,7 @@ use crate::handshake::params_digest;
 use crate::live::{
     LiveOptions, LiveSummary, RecordingTarget, StopRequest, role_name, run_live, wire_role,
 };
+use crate::palpation::{self, PalpationSummary, PalpationTrial};
 use crate::rt::RealtimeConfig;
 use crate::scenario::Scenario;
 
@@ -187,6 +188,14 @@ pub struct StationArgs {
     /// Logs as JSON lines (structured `tracing` events on stderr); `RUST_LOG` filters.
     #[arg(long)]
     pub log_json: bool,
+    /// Runs a palpation trial (TOML, e.g. `deploy/palpation/tubule-live.toml`) instead of a
+    /// bilateral one: the slave's measurement device alone, no peer, no Zenoh. Slave only.
+    #[arg(long, conflicts_with_all = ["scenario", "compensation", "impair", "seconds"])]
+    pub palpation: Option<PathBuf>,
+    /// With `--palpation`: run in virtual time, as fast as the machine goes (deterministic for
+    /// the trial's seed) instead of on the real-time thread.
+    #[arg(long = "virtual", requires = "palpation")]
+    pub virtual_time: bool,
 }
 
 impl StationArgs {
@@ -289,6 +298,40 @@ fn recording_target(
     scenario: &Scenario,
     config: &StationConfig,
 ) -> Result<Option<RecordingTarget>> {
+    let scenario_file = match &args.scenario {
+        Some(p) => std::fs::read_to_string(p).unwrap_or_default(),
+        None => String::new(),
+    };
+    let trial = [
+        ("scenario_resolved", format!("{scenario:#?}")),
+        ("scenario_file", scenario_file),
+        (
+            "scenario_path",
+            args.scenario
+                .as_ref()
+                .map(|p| p.display().to_string())
+                .unwrap_or_default(),
+        ),
+    ];
+    let Some(mut target) = new_recording(role, args, config, &trial, "PeriodRecord v1")? else {
+        return Ok(None);
+    };
+    target.metadata.insert(
+        "impairment".to_owned(),
+        BTreeMap::from([("profile".to_owned(), scenario.impairment.clone())]),
+    );
+    Ok(Some(target))
+}
+
+/// Where this run records, with the metadata every recording has (trial name and role plus
+/// `trial` entries, resolved config, versions, clocks); `None` when it does not record.
+fn new_recording(
+    role: Role,
+    args: &StationArgs,
+    config: &StationConfig,
+    trial: &[(&str, String)],
+    schema: &str,
+) -> Result<Option<RecordingTarget>> {
     if args.no_record || (!config.recording.enabled && args.record_dir.is_none()) {
         return Ok(None);
     }
@@ -312,34 +355,19 @@ fn recording_target(
             .map(|(k, v)| ((*k).to_owned(), v.clone()))
             .collect()
     };
-    let scenario_file = match &args.scenario {
-        Some(p) => std::fs::read_to_string(p).unwrap_or_default(),
-        None => String::new(),
-    };
+    let mut trial_entries = entries(&[
+        ("name", args.trial.clone()),
+        ("role", role_name(role).to_owned()),
+    ]);
+    trial_entries.extend(entries(trial));
     let metadata = BTreeMap::from([
-        (
-            "trial".to_owned(),
-            entries(&[
-                ("name", args.trial.clone()),
-                ("role", role_name(role).to_owned()),
-                ("scenario_resolved", text(scenario)),
-                ("scenario_file", scenario_file),
-                (
-                    "scenario_path",
-                    args.scenario.as_ref().map(|p| p.display().to_string()).unwrap_or_default(),
-                ),
-            ]),
-        ),
+        ("trial".to_owned(), trial_entries),
         ("config".to_owned(), entries(&[("resolved", text(config))])),
-        (
-            "impairment".to_owned(),
-            entries(&[("profile", scenario.impairment.clone())]),
-        ),
         (
             "versions".to_owned(),
             entries(&[
                 ("telehaptic", env!("CARGO_PKG_VERSION").to_owned()),
-                ("recording_schema", "PeriodRecord v1".to_owned()),
+                ("recording_schema", schema.to_owned()),
                 ("protocol", crate::handshake::PROTOCOL_VERSION.to_string()),
             ]),
         ),
@@ -473,6 +501,141 @@ pub fn run_station(role: Role, args: &StationArgs) -> Result<LiveSummary> {
         Role::Slave => run_live(role, slave, open, &options)?,
     };
     Ok(summary)
+}
+
+/// Runs the palpation trial `--palpation` names, on the slave: live on the real-time thread
+/// (the config's `[realtime]`, its rate replaced by the trial's), or in virtual time with
+/// `--virtual`; recorded like any trial (same directory, naming and metadata, plus the
+/// specimens). Progress goes to the log.
+///
+/// # Errors
+/// Not the slave, a refused trial or config, or a failed run.
+pub fn run_palpation(role: Role, args: &StationArgs) -> Result<PalpationSummary> {
+    let Some(path) = &args.palpation else {
+        bail!("no --palpation trial given");
+    };
+    if role != Role::Slave {
+        bail!(
+            "--palpation: a palpation trial runs on the slave station (slave-station --palpation …)"
+        );
+    }
+    let trial = PalpationTrial::from_file(path)
+        .with_context(|| format!("loading the palpation trial {}", path.display()))?;
+    let config = match &args.config {
+        Some(path) => StationConfig::from_file(path)?,
+        None => StationConfig::default(),
+    };
+    let trial_name =
+        TrialName::new(&args.trial).with_context(|| format!("--trial {:?}", args.trial))?;
+    let entries = [
+        ("mode", "palpation".to_owned()),
+        ("palpation_path", path.display().to_string()),
+        (
+            "palpation_file",
+            std::fs::read_to_string(path).unwrap_or_default(),
+        ),
+    ];
+    let recording = new_recording(role, args, &config, &entries, "PalpationRecord v1")?;
+    tracing::info!(
+        trial = %args.trial,
+        palpation = %path.display(),
+        clock = if args.virtual_time { "virtual" } else { "live" },
+        recording = ?recording.as_ref().map(|r| r.path.display().to_string()),
+        "starting a palpation trial"
+    );
+    // A live trial serves its recordings directory over Zenoh while it runs, as a bilateral
+    // station does, so web-status can list, summarise and fetch them. (A virtual run is over
+    // before anyone could ask.)
+    let _served = match recording.as_ref().and_then(|r| r.path.parent()) {
+        Some(dir) if !args.virtual_time => {
+            let link = ZenohLink::open(&config.zenoh_for(role), &trial_name, wire_role(role))
+                .context("opening Zenoh to serve the recordings")?;
+            let server = RecordingsServer::start(link.session(), &trial_name, wire_role(role), dir)
+                .map_err(anyhow::Error::msg)?;
+            Some(ServingLink {
+                link,
+                _recordings: Some(server),
+            })
+        }
+        _ => None,
+    };
+    let summary = if args.virtual_time {
+        palpation::run_virtual(&trial, recording.as_ref(), |now_s, step| {
+            tracing::info!(
+                trial_s = now_s.round(),
+                specimen = step.specimen,
+                pushes = step.pushes_done,
+                phase = step.phase.name(),
+                "palpation progress"
+            );
+        })?
+    } else {
+        palpation::run_live(
+            &trial,
+            &config.realtime,
+            recording.as_ref(),
+            &stop_on_signals()?,
+            |r| {
+                tracing::info!(
+                    specimen = r.specimen,
+                    point = r.point,
+                    phase = r.phase,
+                    force_uN = (r.force_n * 1e6 * 10.0).round() / 10.0,
+                    "palpation progress"
+                );
+            },
+        )?
+    };
+    Ok(summary)
+}
+
+/// Prints a palpation trial's summary for a person (or JSON).
+pub fn print_palpation_summary(summary: &PalpationSummary, json: bool) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(summary)?);
+        return Ok(());
+    }
+    println!("palpation trial ({} time)", summary.clock);
+    println!(
+        "  ended                {}{}",
+        summary.phase,
+        summary.fault.map(|f| format!(" ({f})")).unwrap_or_default()
+    );
+    println!(
+        "  specimens            {} (last reached: {})",
+        summary.specimens, summary.last_specimen
+    );
+    println!(
+        "  time                 {:.1} s of trial in {:.1} s ({} periods)",
+        summary.trial_s, summary.wall_s, summary.periods
+    );
+    println!(
+        "  force                peak measured {:.1} µN{}",
+        summary.peak_force_n * 1e6,
+        summary
+            .peak_true_force_n
+            .map(|f| format!(", true {:.1} µN", f * 1e6))
+            .unwrap_or_default()
+    );
+    if let Some(t) = &summary.timing {
+        println!(
+            "  loop                 lateness p50 {:.1} / p99 {:.1} / max {:.1} µs, {:.3} % deadlines missed",
+            t.lateness_p50_us,
+            t.lateness_p99_us,
+            t.lateness_max_us,
+            100.0 * t.missed_fraction
+        );
+    }
+    match &summary.recording {
+        Some(p) => println!(
+            "  recording            {} ({} records; `telehaptic-design stiffness --recording {}`)",
+            p.display(),
+            summary.records,
+            p.display()
+        ),
+        None => println!("  recording            none"),
+    }
+    Ok(())
 }
 
 /// Prints a summary for a person (or JSON).

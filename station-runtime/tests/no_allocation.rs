@@ -86,6 +86,9 @@ fn the_palpation_period_does_not_allocate_through_every_phase_and_specimen_chang
     }
     assert_eq!(allocations() - before, 0, "the palpation period allocated");
     let last = last.expect("the trial ended");
-    assert_eq!((last.phase.name(), last.specimen, last.pushes_done), ("done", 1, 4));
+    assert_eq!(
+        (last.phase.name(), last.specimen, last.pushes_done),
+        ("done", 1, 4)
+    );
     assert_eq!(specimens_seen, [true, true]);
 }

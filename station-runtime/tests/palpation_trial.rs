@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use palpation::analysis::{AnalysisSettings, PushSample, SpecimenInfo, TrialAnalysis, analyse};
+use palpation::analysis::{TrialAnalysis, analyse_recorded};
 use recording::read::read_recording;
 use station_runtime::live::RecordingTarget;
 use station_runtime::palpation::{PalpationSummary, PalpationTrial, run_virtual};
@@ -20,19 +20,8 @@ fn measure(toml: &str, dir: &Path, name: &str) -> (PalpationSummary, TrialAnalys
     let summary = run_virtual(&trial, Some(&target), |_, _| {}).unwrap();
     let rec = read_recording(&target.path).unwrap();
     assert!(rec.finished);
-    let meta = &rec.metadata["palpation"];
-    let info: Vec<SpecimenInfo> = serde_json::from_str(&meta["specimens"]).unwrap();
-    let samples: Vec<PushSample> = rec
-        .palpation
-        .iter()
-        .map(|r| serde_json::from_value(serde_json::Value::Object(r.clone())).unwrap())
-        .collect();
-    let settings = AnalysisSettings {
-        contact_threshold_n: meta["contact_threshold_n"].parse().unwrap(),
-        max_deformation_m: trial.protocol.max_deformation_m,
-        sections: 10,
-    };
-    (summary, analyse(&samples, &info, &settings))
+    let analysis = analyse_recorded(&rec.palpation, rec.metadata.get("palpation"), 10, 0).unwrap();
+    (summary, analysis)
 }
 
 fn cohort_trial(sensor: &str, depth_m: f64, groups: [(&str, usize); 2], seed: u64) -> String {

@@ -62,7 +62,11 @@ fn main() -> Result<()> {
                         .with_context(|| format!("creating {}", path.display()))?;
                     write_periods_csv(&r, std::io::BufWriter::new(f))
                         .with_context(|| format!("writing {}", path.display()))?;
-                    eprintln!("{} periods written to {}", r.periods.len(), path.display());
+                    eprintln!(
+                        "{} rows written to {}",
+                        r.periods.len().max(r.palpation.len()),
+                        path.display()
+                    );
                 }
                 None => write_periods_csv(&r, std::io::stdout().lock()).context("writing CSV")?,
             }
