@@ -147,8 +147,14 @@ pub struct SimulatedPalpationRig {
 
 /// RK4 sub-steps per control period for the simulated rig's plants.
 const RIG_SUBSTEPS: u32 = 2;
-/// The RGH24 linear encoder's resolution as simulated (m).
+/// The RGH24 linear encoder's resolution as simulated (m); the stage's linear encoders alike.
 const PROBE_ENCODER_RESOLUTION_M: f64 = 0.1e-6;
+/// The stage's rotary encoder as simulated: 4096 counts a motor turn through the 21:1 gear
+/// (rad at the screw; 5.8 nm of Z). Quantised readings are what hardware gives, and they keep
+/// a settled stage's observers on fixed values. With ideal readings a five-point testis trial
+/// took 1.73 µs a period against 0.67 µs at one point (release, this VM); with these, 0.80 µs.
+/// The likely cause is the settled states decaying through the subnormal range (not proven).
+const STAGE_ROTARY_RESOLUTION_RAD: f64 = 2.0 * std::f64::consts::PI / (4096.0 * 21.0);
 
 impl SimulatedPalpationRig {
     /// The rig measuring `specimens` in order, placed by `geometry`, sensed with `sensor`
@@ -175,10 +181,19 @@ impl SimulatedPalpationRig {
             0.0,
         )?;
         let stage_params = XyzStageParams::table_5_7();
-        let joint = |p: ActuatorParams| {
-            SimulatedActuator::new(p, SensorParams::default(), period, RIG_SUBSTEPS, 0.0)
+        let joint = |p: ActuatorParams, resolution: f64| {
+            let sensor = SensorParams {
+                resolution,
+                ..SensorParams::default()
+            };
+            SimulatedActuator::new(p, sensor, period, RIG_SUBSTEPS, 0.0)
         };
-        let [x, y, z] = stage_params.joints.map(joint);
+        let [jx, jy, jz] = stage_params.joints;
+        let (x, y, z) = (
+            joint(jx, PROBE_ENCODER_RESOLUTION_M),
+            joint(jy, PROBE_ENCODER_RESOLUTION_M),
+            joint(jz, STAGE_ROTARY_RESOLUTION_RAD),
+        );
         Ok(Self {
             probe,
             tissue: TissueContact {

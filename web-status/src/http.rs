@@ -929,6 +929,17 @@ mod tests {
         let (code, doc) = get_json(&app, "/api/openapi.json").await;
         assert_eq!(code, StatusCode::OK);
         assert!(doc["openapi"].as_str().unwrap().starts_with("3."), "{doc}");
+        // A bilateral recording's summary has `"palpation": null`: the schema must allow it.
+        let palpation =
+            &doc["components"]["schemas"]["RecordingSummary"]["properties"]["palpation"];
+        let nullable = palpation["type"]
+            .as_array()
+            .is_some_and(|t| t.contains(&"null".into()))
+            || palpation["nullable"] == true
+            || palpation["oneOf"]
+                .as_array()
+                .is_some_and(|o| o.iter().any(|v| v["type"] == "null"));
+        assert!(nullable, "{palpation}");
         let paths = doc["paths"].as_object().unwrap();
         for route in [
             "/healthz",
