@@ -923,6 +923,17 @@ fn open_writer(
         .transpose()
 }
 
+/// Finishes the recording, if any: its path.
+fn finish(writer: Option<RecordingWriter>) -> Result<Option<std::path::PathBuf>, PalpationError> {
+    writer
+        .map(|w| {
+            let path = w.path().to_owned();
+            w.finish()?;
+            Ok(path)
+        })
+        .transpose()
+}
+
 /// Runs `trial` on the simulated rig in virtual time, as fast as the machine goes, recording
 /// to `target` if given; `progress` is called about once a trial minute with the step.
 /// Deterministic for a seed.
@@ -960,14 +971,7 @@ pub fn run_virtual(
             break;
         }
     }
-    let recording = match writer {
-        Some(w) => {
-            let path = w.path().to_owned();
-            w.finish()?;
-            Some(path)
-        }
-        None => None,
-    };
+    let recording = finish(writer)?;
     Ok(tally.summary(
         "virtual",
         periods,
@@ -1071,14 +1075,7 @@ pub fn run_live(
     if lost > 0 {
         tracing::warn!(lost, "palpation records lost: the recorder's ring was full");
     }
-    let recording = match writer {
-        Some(w) => {
-            let path = w.path().to_owned();
-            w.finish()?;
-            Some(path)
-        }
-        None => None,
-    };
+    let recording = finish(writer)?;
     Ok(tally.summary(
         "live",
         periods,

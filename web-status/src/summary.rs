@@ -240,8 +240,6 @@ pub fn plot_svg(recording: &Recording, title: &str) -> String {
 }
 
 fn draw_panel(svg: &mut String, panel: &Panel, top: f64) {
-    let (x0, x1) = (MARGIN_LEFT, WIDTH - MARGIN_RIGHT);
-    let (y0, y1) = (top + MARGIN_TOP, top + PANEL_HEIGHT - MARGIN_BOTTOM);
     let all = panel.series.iter().flat_map(|s| s.points.iter());
     let (mut tmin, mut tmax, mut vmin, mut vmax) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for (t, v) in all {
@@ -250,26 +248,14 @@ fn draw_panel(svg: &mut String, panel: &Panel, top: f64) {
         vmin = vmin.min(*v);
         vmax = vmax.max(*v);
     }
-    let _ = writeln!(
+    let (x0, x1, y0, y1) = frame(
         svg,
-        "<text x=\"{x0}\" y=\"{}\" font-weight=\"bold\">{} ({})</text>",
-        y0 - 8.0,
-        panel.title,
-        panel.unit
-    );
-    let _ = writeln!(
-        svg,
-        "<rect x=\"{x0}\" y=\"{y0}\" width=\"{}\" height=\"{}\" fill=\"none\" stroke=\"#999\"/>",
-        x1 - x0,
-        y1 - y0
+        &format!("{} ({})", panel.title, panel.unit),
+        top,
+        PANEL_HEIGHT,
     );
     if tmin > tmax {
-        let _ = writeln!(
-            svg,
-            "<text x=\"{}\" y=\"{}\" fill=\"#999\">no data</text>",
-            x0 + 10.0,
-            (y0 + y1) / 2.0
-        );
+        no_data(svg, x0, y0, y1);
         return;
     }
     if vmax - vmin < 1e-12 {
@@ -385,6 +371,17 @@ fn area(top: f64, height: f64) -> (f64, f64, f64, f64) {
     )
 }
 
+/// Marks an empty plot area.
+fn no_data(svg: &mut String, x0: f64, y0: f64, y1: f64) {
+    let _ = writeln!(
+        svg,
+        "<text x=\"{}\" y=\"{}\" fill=\"#999\">no data</text>",
+        x0 + 10.0,
+        (y0 + y1) / 2.0
+    );
+}
+
+/// A panel's bold title and frame at `top`; its plot area.
 fn frame(svg: &mut String, title: &str, top: f64, height: f64) -> (f64, f64, f64, f64) {
     let (x0, x1, y0, y1) = area(top, height);
     let _ = writeln!(
@@ -417,12 +414,7 @@ fn curve_panel(svg: &mut String, curves: &[(&str, Vec<(f64, f64)>)], pushes: usi
         (q.max(*x), lo.min(*y), hi.max(*y))
     });
     if qmax <= 0.0 || fmax <= fmin {
-        let _ = writeln!(
-            svg,
-            "<text x=\"{}\" y=\"{}\" fill=\"#999\">no data</text>",
-            x0 + 10.0,
-            (y0 + y1) / 2.0
-        );
+        no_data(svg, x0, y0, y1);
         return;
     }
     let px = |q: f64| x0 + q / qmax * (x1 - x0);
@@ -478,12 +470,7 @@ fn box_swarm_panel(svg: &mut String, a: &TrialAnalysis, top: f64) {
         .iter()
         .fold((0.0_f64, f64::MIN), |(l, h), v| (l.min(*v), h.max(*v)));
     if a.groups.is_empty() || hi <= lo {
-        let _ = writeln!(
-            svg,
-            "<text x=\"{}\" y=\"{}\" fill=\"#999\">no data</text>",
-            x0 + 10.0,
-            (y0 + y1) / 2.0
-        );
+        no_data(svg, x0, y0, y1);
         return;
     }
     let hi = hi * 1.05;
