@@ -63,6 +63,17 @@ fn get(port: u16, path: &str) -> (u16, String) {
     (code, body)
 }
 
+/// Runs `command` to success and parses what it printed as JSON.
+fn json_of(command: &mut Command) -> serde_json::Value {
+    let out = command.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 #[test]
 fn a_recorded_cohort_is_analysed_by_the_cli_and_summarised_by_web_status() {
     let dir = tempfile::tempdir().unwrap();
@@ -77,36 +88,24 @@ fn a_recorded_cohort_is_analysed_by_the_cli_and_summarised_by_web_status() {
          [[cohorts]]\npreset = \"tubule-control\"\nn = 2\n[[cohorts]]\npreset = \"tubule-crypt\"\nn = 2\n",
     );
     let slave = workspace_binary("slave-station", "slave-station");
-    let out = Command::new(&slave)
-        .args(["--palpation"])
-        .arg(&cohort)
-        .args(["--virtual", "--json", "--trial", "palp", "--config"])
-        .arg(&config)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let summary = json_of(
+        Command::new(&slave)
+            .args(["--palpation"])
+            .arg(&cohort)
+            .args(["--virtual", "--json", "--trial", "palp", "--config"])
+            .arg(&config),
     );
-    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(summary["phase"], "done", "{summary}");
     let file = std::path::PathBuf::from(summary["recording"].as_str().unwrap());
     assert_eq!(file.parent().unwrap(), recordings);
 
     // The CLI's analysis of the file.
     let design = workspace_binary("telehaptic-design", "telehaptic-design");
-    let out = Command::new(&design)
-        .args(["stiffness", "--json", "--recording"])
-        .arg(&file)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let a = json_of(
+        Command::new(&design)
+            .args(["stiffness", "--json", "--recording"])
+            .arg(&file),
     );
-    let a: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let specimens = a["specimens"].as_array().unwrap();
     assert_eq!(specimens.len(), 4);
     for s in specimens {

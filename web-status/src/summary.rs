@@ -266,14 +266,7 @@ fn draw_panel(svg: &mut String, panel: &Panel, top: f64) {
     }
     let px = |t: f64| x0 + (t - tmin) / (tmax - tmin) * (x1 - x0);
     let py = |v: f64| y1 - (v - vmin) / (vmax - vmin) * (y1 - y0);
-    for (v, y) in [(vmax, y0 + 4.0), (vmin, y1)] {
-        let _ = writeln!(
-            svg,
-            "<text x=\"{}\" y=\"{y}\" text-anchor=\"end\">{}</text>",
-            x0 - 6.0,
-            tick(v)
-        );
-    }
+    value_labels(svg, x0, (vmax, y0), (vmin, y1));
     for (t, anchor) in [(tmin, "start"), (tmax, "end")] {
         let _ = writeln!(
             svg,
@@ -371,6 +364,18 @@ fn area(top: f64, height: f64) -> (f64, f64, f64, f64) {
     )
 }
 
+/// The value axis's top and bottom labels, left of `x0`.
+fn value_labels(svg: &mut String, x0: f64, (top, y0): (f64, f64), (bottom, y1): (f64, f64)) {
+    for (v, y) in [(top, y0 + 4.0), (bottom, y1)] {
+        let _ = writeln!(
+            svg,
+            "<text x=\"{}\" y=\"{y}\" text-anchor=\"end\">{}</text>",
+            x0 - 6.0,
+            tick(v)
+        );
+    }
+}
+
 /// Marks an empty plot area.
 fn no_data(svg: &mut String, x0: f64, y0: f64, y1: f64) {
     let _ = writeln!(
@@ -419,14 +424,7 @@ fn curve_panel(svg: &mut String, curves: &[(&str, Vec<(f64, f64)>)], pushes: usi
     }
     let px = |q: f64| x0 + q / qmax * (x1 - x0);
     let py = |f: f64| y1 - (f - fmin) / (fmax - fmin) * (y1 - y0);
-    for (v, y) in [(fmax, y0 + 4.0), (fmin, y1)] {
-        let _ = writeln!(
-            svg,
-            "<text x=\"{}\" y=\"{y}\" text-anchor=\"end\">{}</text>",
-            x0 - 6.0,
-            tick(v)
-        );
-    }
+    value_labels(svg, x0, (fmax, y0), (fmin, y1));
     for (q, anchor) in [(0.0, "start"), (qmax, "end")] {
         let _ = writeln!(
             svg,
@@ -475,14 +473,7 @@ fn box_swarm_panel(svg: &mut String, a: &TrialAnalysis, top: f64) {
     }
     let hi = hi * 1.05;
     let py = |v: f64| y1 - (v - lo) / (hi - lo) * (y1 - y0);
-    for (v, y) in [(hi, y0 + 4.0), (lo, y1)] {
-        let _ = writeln!(
-            svg,
-            "<text x=\"{}\" y=\"{y}\" text-anchor=\"end\">{}</text>",
-            x0 - 6.0,
-            tick(v)
-        );
-    }
+    value_labels(svg, x0, (hi, y0), (lo, y1));
     let slot = (x1 - x0) / a.groups.len() as f64;
     for (i, g) in a.groups.iter().enumerate() {
         let colour = GROUP_COLOURS[i % GROUP_COLOURS.len()];
