@@ -28,9 +28,11 @@ pub mod keyexpr;
 pub mod link;
 pub mod memory;
 pub mod message;
+pub mod operator;
 #[cfg(feature = "quic")]
 pub mod quic_link;
 pub mod recordings;
+pub mod sequence;
 pub mod status;
 pub mod timing;
 #[cfg(feature = "zenoh")]

@@ -185,6 +185,9 @@ impl SafetyFlags {
     pub const E_STOP: u8 = 1 << 2;
     /// The station holds safely (watchdog or limit).
     pub const SAFE_HOLD: u8 = 1 << 3;
+    /// `echo_seq` names a sample the sender received from this peer in this session (before
+    /// it does, `echo_seq` is 0 and means nothing).
+    pub const ECHO: u8 = 1 << 4;
 
     /// Whether `bit` is set.
     #[must_use]
@@ -370,6 +373,12 @@ pub enum ControlCommand {
         id: u16,
         /// New value.
         value: f64,
+    },
+    /// From the peer station: it has latched a fault (its own e-stop if `e_stop`). The
+    /// receiver latches a `peer_fault` or `peer_e_stop` unless idle.
+    Fault {
+        /// The fault is the sender's operator's e-stop.
+        e_stop: bool,
     },
 }
 

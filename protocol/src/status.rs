@@ -100,11 +100,17 @@ pub struct LinkStatus {
     pub samples_sent: u64,
     /// Samples received since start.
     pub samples_received: u64,
-    /// Remote samples never seen (gaps in their sequence numbers) since start.
+    /// Remote samples lost since start, as RTP counts them (RFC 3550 §6.4.1: expected from
+    /// the highest sequence number, minus received; late and reordered samples are received).
     pub samples_lost: u64,
     /// Frames refused since start: ones on the station's keys that did not decode (garbage,
-    /// another pair's or protocol version's) and oversized ones dropped on arrival.
+    /// another pair's or protocol version's), oversized ones dropped on arrival, and samples
+    /// whose sequence number is out of any window the peer's rate allows.
     pub frames_rejected: u64,
+    /// Commands refused since start: a peer's acknowledge or start, or an operator command
+    /// without valid proof of the operator's identity.
+    #[serde(default)]
+    pub commands_refused: u64,
 }
 
 /// Tracking and forces over the last status interval.
@@ -137,6 +143,9 @@ pub struct RecorderStatus {
     pub overflows: u64,
     /// Periods waiting in the ring.
     pub lag_periods: u64,
+    /// Why the recording failed, when it did: the station then holds (`recording_failed`).
+    #[serde(default)]
+    pub error: Option<String>,
 }
 
 /// The current schema version.
@@ -172,6 +181,7 @@ impl StationStatus {
                 samples_received: 9_990,
                 samples_lost: 10,
                 frames_rejected: 2,
+                commands_refused: 1,
             },
             tracking: TrackingStatus {
                 position_rms_error_m: 2e-6,
@@ -185,6 +195,7 @@ impl StationStatus {
                 periods_written: 9_000,
                 overflows: 0,
                 lag_periods: 12,
+                error: None,
             }),
             impairment: Some("delay=50ms,loss=1%".parse().unwrap()),
             trace: vec![TracePoint {

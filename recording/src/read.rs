@@ -9,7 +9,9 @@ use std::path::Path;
 use mcap::read::Options;
 
 use crate::RecordingError;
-use crate::record::{EVENTS_TOPIC, PALPATION_FIELDS, PALPATION_TOPIC, PERIOD_FIELDS, STATE_TOPIC};
+use crate::record::{
+    COMMANDS_TOPIC, EVENTS_TOPIC, PALPATION_FIELDS, PALPATION_TOPIC, PERIOD_FIELDS, STATE_TOPIC,
+};
 use crate::writer::RecordingMetadata;
 
 /// A JSON message's fields.
@@ -24,6 +26,8 @@ pub struct Recording {
     pub periods: Vec<JsonObject>,
     /// The events channel's messages.
     pub events: Vec<JsonObject>,
+    /// The command channel's messages.
+    pub commands: Vec<JsonObject>,
     /// The palpation channel's messages (a palpation trial's only).
     pub palpation: Vec<JsonObject>,
     /// Whether the file has its footer (the station finished it).
@@ -72,6 +76,7 @@ pub fn read_recording_bytes(bytes: &[u8]) -> Result<Recording, String> {
         match message.channel.topic.as_str() {
             STATE_TOPIC => recording.periods.push(object),
             EVENTS_TOPIC => recording.events.push(object),
+            COMMANDS_TOPIC => recording.commands.push(object),
             PALPATION_TOPIC => recording.palpation.push(object),
             _ => {}
         }

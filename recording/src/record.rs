@@ -11,6 +11,9 @@ use serde::Serialize;
 pub const STATE_TOPIC: &str = "/state";
 /// Topic of the safety-transition channel.
 pub const EVENTS_TOPIC: &str = "/events";
+/// Topic of the command channel: every command a station received, whom from, and what it did
+/// with it.
+pub const COMMANDS_TOPIC: &str = "/commands";
 /// Topic of a palpation trial's measurement channel.
 pub const PALPATION_TOPIC: &str = "/palpation";
 /// Metadata record naming a palpation trial's specimens (`specimens`: a JSON array, one object
@@ -82,6 +85,8 @@ pub enum FieldType {
     Text,
     /// A string or null.
     OptionalText,
+    /// Always `true` or `false`.
+    Bool,
 }
 
 impl FieldType {
@@ -91,6 +96,7 @@ impl FieldType {
             Self::OptionalNumber => r#"{"type":["number","null"]}"#,
             Self::Text => r#"{"type":"string"}"#,
             Self::OptionalText => r#"{"type":["string","null"]}"#,
+            Self::Bool => r#"{"type":"boolean"}"#,
         }
     }
 }
@@ -143,6 +149,36 @@ pub const EVENT_FIELDS: &[(&str, FieldType)] = &[
     ("from", FieldType::Text),
     ("to", FieldType::Text),
     ("reason", FieldType::OptionalText),
+];
+
+/// A command a station received: an operator's (signed or not) or its peer's, and whether it
+/// was taken. Safety commands are recorded with their origin, accepted or refused.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CommandEvent {
+    /// `CLOCK_MONOTONIC` when the station's link thread took it (ns).
+    pub time_ns: u64,
+    /// `operator` (the station's `…/command` key) or `peer` (the peer station's control
+    /// channel).
+    pub channel: &'static str,
+    /// Who sent it: the signed origin (`web-status`, `console`…), `unsigned` for an operator
+    /// command without proof of identity, or `peer`.
+    pub origin: String,
+    /// `e_stop`, `acknowledge`, `start`, `fault`, `peer_e_stop`, or another command's name.
+    pub command: &'static str,
+    /// Whether the station acted on it.
+    pub accepted: bool,
+    /// Why it was refused, when it was.
+    pub refused_because: Option<String>,
+}
+
+/// Every [`CommandEvent`] field.
+pub const COMMAND_FIELDS: &[(&str, FieldType)] = &[
+    ("time_ns", FieldType::Number),
+    ("channel", FieldType::Text),
+    ("origin", FieldType::Text),
+    ("command", FieldType::Text),
+    ("accepted", FieldType::Bool),
+    ("refused_because", FieldType::OptionalText),
 ];
 
 /// One recorded instant of a palpation trial (thesis ch. 5): the probe, the force sensor, the
@@ -320,6 +356,17 @@ mod tests {
         let json = serde_json::to_string(&example_palpation(3)).unwrap();
         let names: Vec<&str> = PALPATION_FIELDS.iter().map(|(n, _)| *n).collect();
         assert_eq!(keys_in_order(&json), names);
+        let command = CommandEvent {
+            time_ns: 1,
+            channel: "operator",
+            origin: "web-status".into(),
+            command: "acknowledge",
+            accepted: false,
+            refused_because: Some("the command's MAC does not verify".into()),
+        };
+        let json = serde_json::to_string(&command).unwrap();
+        let names: Vec<&str> = COMMAND_FIELDS.iter().map(|(n, _)| *n).collect();
+        assert_eq!(keys_in_order(&json), names);
     }
 
     #[test]
@@ -343,6 +390,7 @@ mod tests {
                 FieldType::OptionalNumber => v.is_number() || v.is_null(),
                 FieldType::Text => v.is_string(),
                 FieldType::OptionalText => v.is_string() || v.is_null(),
+                FieldType::Bool => v.is_boolean(),
             };
             assert!(ok, "{name}: {v}");
         }

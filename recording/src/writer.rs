@@ -5,10 +5,16 @@
 //! summary and footer, which streaming readers (the `mcap` Python package's
 //! `NonSeekingReader`, [`crate::read`]) do not need. The station calls it at least every
 //! [`FLUSH_INTERVAL`].
+//!
+//! **Durability.** Each flush also `fsync`s the file's data (`fdatasync`), so what a flush
+//! wrote survives a power loss too, not only a killed process: the loss bound is the flush
+//! interval either way (plus, on power loss, whatever the disk's own cache does not honour).
+//! **Creation.** A recording is created exclusively (`O_CREAT | O_EXCL`): an existing file is
+//! never truncated, and a symlink planted at its name is not followed.
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::BufWriter;
+use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -18,8 +24,9 @@ use serde::Serialize;
 
 use crate::RecordingError;
 use crate::record::{
-    EVENT_FIELDS, EVENTS_TOPIC, PALPATION_FIELDS, PALPATION_TOPIC, PERIOD_FIELDS, PalpationRecord,
-    PeriodRecord, STATE_TOPIC, TransitionEvent, json_schema,
+    COMMAND_FIELDS, COMMANDS_TOPIC, CommandEvent, EVENT_FIELDS, EVENTS_TOPIC, PALPATION_FIELDS,
+    PALPATION_TOPIC, PERIOD_FIELDS, PalpationRecord, PeriodRecord, STATE_TOPIC, TransitionEvent,
+    json_schema,
 };
 
 /// The longest a record may wait in the writer before it is on disk in a closed chunk.
@@ -41,16 +48,40 @@ pub struct WriterCounts {
     pub events: u64,
     /// Palpation records written.
     pub palpation: u64,
+    /// Command events written.
+    pub commands: u64,
     /// Flushes (closed chunks).
     pub flushes: u64,
 }
 
+/// The recording's file: buffered, and `fsync`ed (data only) whenever it is flushed (module
+/// docs, "Durability").
+struct DurableFile(BufWriter<File>);
+
+impl Write for DurableFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.0.write(buf)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.0.flush()?;
+        self.0.get_ref().sync_data()
+    }
+}
+
+impl Seek for DurableFile {
+    fn seek(&mut self, pos: SeekFrom) -> std::io::Result<u64> {
+        self.0.seek(pos)
+    }
+}
+
 /// An open recording.
 pub struct RecordingWriter {
-    mcap: Writer<BufWriter<File>>,
+    mcap: Writer<DurableFile>,
     path: PathBuf,
     state_channel: u16,
     events_channel: u16,
+    commands_channel: u16,
     palpation_channel: u16,
     buf: Vec<u8>,
     counts: WriterCounts,
@@ -72,7 +103,11 @@ impl RecordingWriter {
     /// [`RecordingError`] when the file cannot be created or written.
     pub fn create(path: &Path, metadata: &RecordingMetadata) -> Result<Self, RecordingError> {
         let io = |e: std::io::Error| RecordingError::Io(path.to_owned(), e);
-        let file = File::create(path).map_err(io)?;
+        let file = File::options()
+            .write(true)
+            .create_new(true)
+            .open(path)
+            .map_err(io)?;
         let mut mcap = WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             // On the station's monitor thread, single-threaded: zstd's default worker pool (one
@@ -83,7 +118,7 @@ impl RecordingWriter {
             .library(concat!("telehaptic-recording ", env!("CARGO_PKG_VERSION")))
             // Chunks close on flush; this only bounds a chunk between flushes.
             .chunk_size(Some(4 << 20))
-            .create(BufWriter::new(file))
+            .create(DurableFile(BufWriter::new(file)))
             .map_err(|e| RecordingError::Mcap(path.to_owned(), e))?;
         let m = |e| RecordingError::Mcap(path.to_owned(), e);
         let state_schema = mcap
@@ -100,6 +135,13 @@ impl RecordingWriter {
                 json_schema("TransitionEvent", EVENT_FIELDS).as_bytes(),
             )
             .map_err(m)?;
+        let commands_schema = mcap
+            .add_schema(
+                "telehaptic.CommandEvent",
+                "jsonschema",
+                json_schema("CommandEvent", COMMAND_FIELDS).as_bytes(),
+            )
+            .map_err(m)?;
         let palpation_schema = mcap
             .add_schema(
                 "telehaptic.PalpationRecord",
@@ -113,6 +155,9 @@ impl RecordingWriter {
             .map_err(m)?;
         let events_channel = mcap
             .add_channel(events_schema, EVENTS_TOPIC, "json", &no_meta)
+            .map_err(m)?;
+        let commands_channel = mcap
+            .add_channel(commands_schema, COMMANDS_TOPIC, "json", &no_meta)
             .map_err(m)?;
         // Every recording declares the palpation channel; only a palpation trial writes to it.
         let palpation_channel = mcap
@@ -130,6 +175,7 @@ impl RecordingWriter {
             path: path.to_owned(),
             state_channel,
             events_channel,
+            commands_channel,
             palpation_channel,
             buf: Vec::with_capacity(1024),
             counts: WriterCounts::default(),
@@ -202,6 +248,21 @@ impl RecordingWriter {
             event,
         )?;
         self.counts.events += 1;
+        Ok(())
+    }
+
+    /// Appends one command event.
+    ///
+    /// # Errors
+    /// A write failure.
+    pub fn write_command(&mut self, event: &CommandEvent) -> Result<(), RecordingError> {
+        self.write_json(
+            self.commands_channel,
+            self.counts.commands as u32,
+            event.time_ns,
+            event,
+        )?;
+        self.counts.commands += 1;
         Ok(())
     }
 

@@ -71,7 +71,7 @@ use protocol::{Axes, SafetyFlags, Sample, SlaveReference};
 use serde::{Deserialize, Serialize};
 
 use crate::device::Device;
-use crate::supervisor::{SafetyState, Supervisor, SupervisorInputs};
+use crate::supervisor::{FaultReason, SafetyState, Supervisor, SupervisorInputs};
 
 /// Which delay compensation a trial uses.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -452,6 +452,15 @@ pub struct StationCore<D> {
     servo_offset_m: Option<f64>,
     /// The previous period's `now_s`, to measure the period.
     last_now_s: Option<f64>,
+    /// The sequence number of the last sample sent, for the data's age.
+    last_sent_seq: Option<u32>,
+    /// A fault the peer's control message reported, taken by the next period.
+    peer_reported: Option<FaultReason>,
+    /// The recording cannot be written (the runtime says so).
+    recording_failed: bool,
+    /// Received values outside the envelope so far: positions or velocities (a fault) and
+    /// forces clamped at a master.
+    envelope_violations: u64,
 }
 
 fn axes1(v: f64) -> Axes {
@@ -513,7 +522,81 @@ impl<D: Device> StationCore<D> {
             played_m_s2: None,
             servo_offset_m: None,
             last_now_s: None,
+            last_sent_seq: None,
+            peer_reported: None,
+            recording_failed: false,
+            envelope_violations: 0,
         }
+    }
+
+    /// The peer's control channel reported a fault (`e_stop`: an e-stop): the next period
+    /// latches it as [`FaultReason::PeerEStop`] or [`FaultReason::PeerFault`] unless idle.
+    pub fn peer_reported_fault(&mut self, e_stop: bool) {
+        self.peer_reported = Some(if e_stop {
+            FaultReason::PeerEStop
+        } else {
+            FaultReason::PeerFault
+        });
+    }
+
+    /// Whether the recording can be written: a failure holds or faults the station
+    /// ([`crate::supervisor::SafetyLimits::on_recording_failure`]).
+    pub fn set_recording_failed(&mut self, failed: bool) {
+        self.recording_failed = failed;
+    }
+
+    /// Received values found outside the envelope so far.
+    #[must_use]
+    pub fn envelope_violations(&self) -> u64 {
+        self.envelope_violations
+    }
+
+    /// The newest remote sample's age bound (s, [`crate::supervisor`] module docs): it was sent
+    /// after the peer received this station's sample `echo_seq` and held it `echo_hold_ns`, so
+    /// it is at most `(last_sent − echo_seq + 1)·T − hold` old now. `None` until the peer
+    /// echoes this session's samples, or when its echo names a sample not yet sent.
+    fn data_age_s(&self) -> Option<f64> {
+        let r = self.remote?;
+        if !r.sample.flags.contains(SafetyFlags::ECHO) {
+            return None;
+        }
+        let periods = self
+            .last_sent_seq?
+            .wrapping_sub(r.sample.echo_seq)
+            .checked_add(1)?;
+        if periods > u32::MAX / 2 {
+            return None;
+        }
+        let hold_s = f64::from(r.sample.echo_hold_ns) * 1e-9;
+        Some((f64::from(periods) * self.tdpa.period_s() - hold_s).max(0.0))
+    }
+
+    /// The fault the peer reports: its newest sample's flags, or its control message.
+    fn peer_fault(&mut self) -> Option<FaultReason> {
+        let flags = self.remote.map(|r| r.sample.flags).unwrap_or_default();
+        let by_flag = if flags.contains(SafetyFlags::E_STOP) {
+            Some(FaultReason::PeerEStop)
+        } else if flags.contains(SafetyFlags::FAULT) {
+            Some(FaultReason::PeerFault)
+        } else {
+            None
+        };
+        self.peer_reported.take().or(by_flag)
+    }
+
+    /// Whether the newest remote sample's position and velocity are inside the stroke and the
+    /// velocity limit (the peer's own limits, which the trial's both stations share), and its
+    /// reference's model state too.
+    fn remote_in_envelope(&self) -> bool {
+        let Some(r) = self.remote else { return true };
+        let l = self.supervisor.limits();
+        let stroke = |x: f64| (l.position_min_m..=l.position_max_m).contains(&x);
+        let speed = |v: f64| v.abs() <= l.velocity_limit_m_s;
+        let mut ok = stroke(first(&r.sample.position)) && speed(first(&r.sample.velocity));
+        if let Some(reference) = &r.sample.reference {
+            ok &= stroke(first(&reference.position)) && speed(first(&reference.velocity));
+        }
+        ok
     }
 
     /// Starts a new session with a (possibly restarted) peer: forgets the previous peer's
@@ -526,6 +609,8 @@ impl<D: Device> StationCore<D> {
         self.playout.reset();
         self.servo_offset_m = None;
         self.cdob_peer = false;
+        self.peer_reported = None;
+        self.supervisor.begin_session();
         self.tdpa.reset();
         if let Some(w) = self.wave.as_mut() {
             w.reset();
@@ -543,12 +628,26 @@ impl<D: Device> StationCore<D> {
     }
 
     /// The remote state as received, in task terms.
+    /// At a master the slave's force is clamped to the slave's force limit: a slave past it
+    /// faults itself, so a larger one is not a force to render.
     fn received(&self) -> Option<SideState<1>> {
-        self.remote.map(|r| SideState {
-            position_m: SVector::<f64, 1>::new(first(&r.sample.position)),
-            velocity_m_s: SVector::<f64, 1>::new(first(&r.sample.velocity)),
-            force_n: SVector::<f64, 1>::new(first(&r.sample.force)),
+        let limit = self.supervisor.limits().force_limit_n;
+        self.remote.map(|r| {
+            let f = first(&r.sample.force);
+            SideState {
+                position_m: SVector::<f64, 1>::new(first(&r.sample.position)),
+                velocity_m_s: SVector::<f64, 1>::new(first(&r.sample.velocity)),
+                force_n: SVector::<f64, 1>::new(match self.role {
+                    Role::Master => f.clamp(-limit, limit),
+                    Role::Slave => f,
+                }),
+            }
         })
+    }
+
+    /// The newest remote sample's force as it arrived.
+    fn received_force_raw(&self) -> f64 {
+        self.remote.map_or(0.0, |r| first(&r.sample.force))
     }
 
     /// `q_m − α q_s` from this station's view.
@@ -653,9 +752,21 @@ impl<D: Device> StationCore<D> {
         let a_local = a_local + passivity.force_n / self.side.nominal().inertia_kg;
         let mut a_applied = a_local;
         let mut current = self.side.actuate(a_local);
+        let remote_out_of_envelope = !self.remote_in_envelope();
+        if remote_out_of_envelope
+            || (self.role == Role::Master && received.force_n[0] != self.received_force_raw())
+        {
+            self.envelope_violations += 1;
+        }
+        let peer_fault = self.peer_fault();
+        let data_age_s = self.data_age_s();
         let state = self.supervisor.update(&SupervisorInputs {
             now_s,
             last_arrival_s: self.remote.map(|r| r.arrival_s),
+            data_age_s,
+            peer_fault,
+            remote_out_of_envelope,
+            recording_failed: self.recording_failed,
             position_m: q,
             velocity_m_s: local.velocity_m_s[0],
             limited_force_n,
@@ -691,8 +802,14 @@ impl<D: Device> StationCore<D> {
             current = self.side.actuate(a_hold);
         }
         self.last_state = state;
-        // 6. Never a non-finite or out-of-rating current.
-        let max = self.device.max_current_a();
+        // 6. Never a non-finite or out-of-rating current; at a master, never more than its
+        // force limit.
+        let mut max = self.device.max_current_a();
+        if self.role == Role::Master
+            && let Some(limit_n) = self.supervisor.limits().master_force_limit_n
+        {
+            max = max.min(limit_n / self.side.nominal().force_constant_n_per_a.abs());
+        }
         let current = if current.is_finite() {
             current.clamp(-max, max)
         } else {
@@ -715,6 +832,7 @@ impl<D: Device> StationCore<D> {
         };
         let sample = self.outgoing(now_s, &local, reference, state);
         self.sent_at_s[sample.seq as usize % SENT_HISTORY] = (sample.seq, now_s);
+        self.last_sent_seq = Some(sample.seq);
         if self.cdob.is_none() {
             self.seq = self.seq.wrapping_add(1);
         }
@@ -842,11 +960,22 @@ impl<D: Device> StationCore<D> {
                 ((now_s - r.arrival_s).max(0.0) * 1e9).min(f64::from(u32::MAX)) as u32,
             )
         });
-        let mut flags = 0;
+        let mut flags = if self.remote.is_some() {
+            SafetyFlags::ECHO
+        } else {
+            0
+        };
         match state {
             SafetyState::Engaged | SafetyState::Aligning => flags |= SafetyFlags::ENGAGED,
             SafetyState::SafeHold => flags |= SafetyFlags::SAFE_HOLD,
-            SafetyState::Faulted => flags |= SafetyFlags::FAULT,
+            // Every latched fault says so (an idle peer does not latch it, but does not start
+            // while it lasts); `E_STOP` only for this station's own e-stop, its origin.
+            SafetyState::Faulted => {
+                flags |= SafetyFlags::FAULT;
+                if self.supervisor.reason() == Some(FaultReason::EStop) {
+                    flags |= SafetyFlags::E_STOP;
+                }
+            }
             SafetyState::Idle => {}
         }
         Sample {

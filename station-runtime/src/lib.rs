@@ -24,6 +24,7 @@ pub mod core;
 pub mod device;
 pub mod handshake;
 pub mod histogram;
+pub mod latch;
 pub mod live;
 pub mod metrics;
 pub mod palpation;

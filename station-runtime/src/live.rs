@@ -59,6 +59,8 @@ use std::time::{Duration, Instant};
 use control_core::bilateral::Role;
 use protocol::clock::MonotonicClock;
 use protocol::impair::{Impaired, ImpairmentProfile};
+use protocol::operator::{CommandError, CommandVerifier, ReceivedCommand};
+use protocol::sequence::{JumpBound, SeqVerdict, SequenceTracker};
 use protocol::status::{
     LinkStatus, LoopStatus, MAX_TRACE_POINTS, RecorderStatus, StationStatus, TRACE_RATE_HZ,
     TracePoint, TrackingStatus,
@@ -67,7 +69,7 @@ use protocol::{
     ControlCommand, ControlMessage, Expect, Frame, Heartbeat, Hello, Link, Message, RejectReason,
     Sample, decode_into,
 };
-use recording::record::{PeriodRecord, TransitionEvent};
+use recording::record::{CommandEvent, PeriodRecord, TransitionEvent};
 use recording::writer::{FLUSH_INTERVAL, RecordingMetadata, RecordingWriter};
 use serde::Serialize;
 
@@ -76,16 +78,23 @@ use crate::device::Device;
 use crate::handshake::{Handshake, HandshakeEvent, reason_name};
 use crate::histogram::DurationHistogram;
 use crate::rt::{LoopTiming, RealtimeConfig, prepare_current_thread, run_periodic};
-use crate::supervisor::{FaultReason, SafetyState};
+use crate::supervisor::{FaultReason, RecordingFailureAction, SafetyState};
 
 /// The link thread's shortest poll of its transport (µs): it polls every half packet
 /// interval ([`SamplePacker::poll_interval`], 500 µs by default), never faster than this.
 /// Polling every 50 µs, its 20 000 wake-ups a second were most of its cost on the VM.
 pub const LINK_POLL_US: u64 = 100;
+/// How long a station whose recording failed holds before it ends the trial (s), under
+/// [`RecordingFailureAction::HoldAndEnd`]: long enough for several status documents and the
+/// peer's watchdog to see the hold.
+pub const RECORDING_FAILURE_HOLD_S: f64 = 1.0;
 /// How often the station publishes its status.
 pub const STATUS_INTERVAL: Duration = Duration::from_millis(100);
 /// Samples buffered in each direction between the link and control threads.
 const RING_CAPACITY: usize = 1024;
+/// Command events buffered between the link and monitor threads (a flood beyond is not
+/// logged, but still counted).
+const COMMAND_LOG_CAPACITY: usize = 256;
 /// Periods buffered between the control and monitor threads: 13 s at 10 kHz,
 /// so an ordinary-priority monitor thread starved by a busy desktop does not lose periods (a
 /// browser starting on the same two cores overflowed 3.3 s).
@@ -122,6 +131,12 @@ pub struct LiveOptions {
     /// Samples per transport message (module docs, "Samples go in packets"), 1 to
     /// [`protocol::MAX_BATCH_FRAMES`].
     pub samples_per_packet: usize,
+    /// Where this station's latched fault persists across restarts (module docs, "Safety
+    /// authority"); nowhere when `None`.
+    pub safety_state: Option<PathBuf>,
+    /// This site's operator key file ([`protocol::operator`]), created if missing; without
+    /// one, every operator command is unsigned to this station and only e-stops are taken.
+    pub operator_key: Option<PathBuf>,
 }
 
 /// A request to end a live run before its time: the control loop reads it once per period
@@ -239,6 +254,12 @@ pub struct LiveSummary {
     pub periods_recorded: u64,
     /// Periods lost because the recorder's ring was full (0 in a healthy run).
     pub recorder_overflows: u64,
+    /// Why the recording failed, if it did (the station then held: `recording_failed`).
+    pub recording_error: Option<String>,
+    /// Commands refused: a peer's acknowledge or start, or an unauthenticated operator one.
+    pub commands_refused: u64,
+    /// Remote samples lost, as RTP counts them (expected − received).
+    pub samples_lost: u64,
     /// Whether the run was stopped early (a signal) rather than running its `seconds`.
     pub interrupted: bool,
 }
@@ -261,6 +282,9 @@ pub enum LiveError {
     /// A thread could not be started or died.
     #[error("{0}")]
     Thread(String),
+    /// The operator key could not be read or created.
+    #[error("{0}")]
+    OperatorKey(String),
 }
 
 /// What the threads share: counters and the commands the link thread passes to the loop.
@@ -268,10 +292,24 @@ pub enum LiveError {
 struct Shared {
     sent: AtomicU64,
     received: AtomicU64,
-    /// Gaps in the received samples' sequence numbers (counted by the link thread as frames
-    /// arrive: the loop uses only the newest sample each period, so it cannot tell).
+    /// Samples lost, as RTP counts them (expected − received, [`protocol::sequence`]), over
+    /// every session; counted by the link thread as frames arrive.
     lost: AtomicU64,
     rejected: AtomicU64,
+    /// Commands refused: a peer's acknowledge or start, or an operator command without valid
+    /// proof of the operator's identity.
+    commands_refused: AtomicU64,
+    /// The peer reported a fault by control message: 0 none, 1 a fault, 2 an e-stop (the
+    /// control thread takes it).
+    peer_fault: AtomicU8,
+    /// This station's latched fault as the control thread last saw it: 0 none, else 1 + its
+    /// index in [`FaultReason::ALL`]. The link thread persists each change and tells the peer
+    /// of one of this station's own.
+    latched: AtomicU8,
+    /// The operator asked to start.
+    start: AtomicBool,
+    /// The recording could not be written (the monitor thread says so).
+    recorder_failed: AtomicBool,
     ring_drops: AtomicU64,
     record_overflows: AtomicU64,
     /// Sessions begun (the link thread increments it on each successful handshake).
@@ -374,6 +412,31 @@ impl SamplePacker {
     }
 }
 
+/// Who the link thread pairs as, and the bound on the peer's sequence numbers.
+struct Peering {
+    role: Role,
+    hello: Hello,
+    jump_bound: JumpBound,
+    /// Checks operator commands against this site's key.
+    verifier: CommandVerifier,
+    /// Every command taken or refused, to the monitor thread's recording.
+    commands: mpsc::SyncSender<CommandEvent>,
+    /// Where the latch persists ([`crate::latch`]), and the latch the station started with.
+    latch_path: Option<PathBuf>,
+    initial_latch: Option<FaultReason>,
+}
+
+fn latch_code(latched: Option<FaultReason>) -> u8 {
+    latched
+        .and_then(|r| FaultReason::ALL.iter().position(|a| *a == r))
+        .map_or(0, |i| i as u8 + 1)
+}
+
+fn latch_from_code(code: u8) -> Option<FaultReason> {
+    code.checked_sub(1)
+        .and_then(|i| FaultReason::ALL.get(usize::from(i)).copied())
+}
+
 /// The link thread's ends of the rings to and from the control thread.
 struct LinkRings {
     outgoing: rtrb::Consumer<Sample>,
@@ -384,8 +447,15 @@ struct LinkRings {
 /// paired), run the handshake, take commands and publish status.
 fn pump<L: Link>(
     mut link: L,
-    role: Role,
-    hello: Hello,
+    Peering {
+        role,
+        hello,
+        jump_bound,
+        mut verifier,
+        commands,
+        latch_path,
+        initial_latch,
+    }: Peering,
     rings: LinkRings,
     status: &mpsc::Receiver<StationStatus>,
     shared: &Shared,
@@ -398,8 +468,12 @@ fn pump<L: Link>(
     let name = role_name(role);
     let start = Instant::now();
     let mut handshake = Handshake::new(hello);
-    let mut last_seq: Option<u32> = None;
+    let mut tracker = SequenceTracker::new(jump_bound);
+    let mut lost_before = 0;
+    let mut last_sent_seq: Option<u32> = None;
+    let mut latch_seen = latch_code(initial_latch);
     let mut oversized_seen = 0;
+    let mut control_seq = 0u32;
     let mut received = Message::Heartbeat(Heartbeat {
         seq: 0,
         sender_time_ns: 0,
@@ -414,6 +488,7 @@ fn pump<L: Link>(
         let now_s = now.duration_since(start).as_secs_f64();
         let mut sent = 0;
         while let Ok(sample) = outgoing.pop() {
+            last_sent_seq = Some(sample.seq);
             // No samples before pairing (module docs of `handshake`).
             if handshake.paired()
                 && let Ok(frame) = Frame::encode(1, &Message::Sample(sample))
@@ -427,8 +502,15 @@ fn pump<L: Link>(
             match decode_into(frame.as_slice(), &Expect::ANY, &mut received) {
                 Ok(_) => {
                     if let Message::Sample(s) = &received {
+                        let age_s = arrival_age_s(s, last_sent_seq, jump_bound.rate_hz);
+                        if tracker.accept(s.seq, now_s, age_s) == SeqVerdict::Refused {
+                            refuse(shared, name, "sample", &"sequence number out of any window");
+                            continue;
+                        }
                         shared.received.fetch_add(1, Ordering::Relaxed);
-                        last_seq = Some(count_lost(last_seq, s.seq, &shared.lost));
+                        shared
+                            .lost
+                            .store(lost_before + tracker.lost(), Ordering::Relaxed);
                         handshake.on_sample();
                         if handshake.paired() && incoming.push(*s).is_err() {
                             shared.ring_drops.fetch_add(1, Ordering::Relaxed);
@@ -449,7 +531,7 @@ fn pump<L: Link>(
                 }
             };
             if let Message::Control(ControlMessage { command, .. }) = message {
-                take_command(command, "peer", name, shared);
+                let _ = commands.try_send(take_peer_command(command, name, shared));
                 continue;
             }
             let (reply, event) = handshake.on_message(&message, now_s);
@@ -459,6 +541,9 @@ fn pump<L: Link>(
             match event {
                 Some(HandshakeEvent::Paired { session }) => {
                     tracing::info!(station = name, session, "paired with the peer");
+                    // A new session's sequence numbers start afresh: the only resync.
+                    lost_before += tracker.lost();
+                    tracker.reset();
                     shared.session.store(session, Ordering::Release);
                 }
                 Some(HandshakeEvent::RefusedPeer(r)) => {
@@ -479,22 +564,33 @@ fn pump<L: Link>(
                 None => {}
             }
         }
-        // Operator commands: only `Control` messages count, anything else is refused.
+        // Operator commands: a signed envelope from this site's operator, or a bare `Control`
+        // frame (only its e-stop is taken); anything else is refused.
         while let Ok(Some(frame)) = link.try_recv_command() {
-            match protocol::decode(frame.as_slice(), &Expect::ANY) {
-                Ok((_, Message::Control(ControlMessage { command, .. }))) => {
-                    take_command(command, "operator", name, shared);
+            let event = match verifier.check(frame.as_slice(), protocol::operator::unix_now_ns()) {
+                Ok(ReceivedCommand::Verified { command, origin }) => {
+                    take_operator_command(command.command, Some(origin), name, shared)
                 }
-                Ok((_, other)) => {
-                    refuse(
-                        shared,
-                        name,
-                        "command",
-                        &format!("a {:?}, not a command", other.kind()),
-                    );
+                Ok(ReceivedCommand::Unsigned(c)) => {
+                    take_operator_command(c.command, None, name, shared)
                 }
-                Err(e) => refuse(shared, name, "command", &e),
-            }
+                Err(CommandError::Malformed(why)) => {
+                    refuse(shared, name, "command", &why);
+                    continue;
+                }
+                Err(e) => {
+                    let n = shared.commands_refused.fetch_add(1, Ordering::Relaxed) + 1;
+                    tracing::warn!(station = name, from = "operator", error = %e, refused = n,
+                        "command refused");
+                    command_event(
+                        "operator",
+                        "unverified".into(),
+                        "unknown",
+                        Some(e.to_string()),
+                    )
+                }
+            };
+            let _ = commands.try_send(event);
         }
         // Oversized frames the transport refused before queueing them.
         let oversized = link.frames_refused();
@@ -504,6 +600,39 @@ fn pump<L: Link>(
         oversized_seen = oversized;
         if let Some(hello) = handshake.poll(now_s) {
             send_control(&mut link, &hello);
+        }
+        // The latch changed: persist it; a fault of this station's own also goes to the peer,
+        // reliably, as well as in every sample's flags. (Re-pairing needs no resend: the
+        // flags carry it.)
+        let latch = shared.latched.load(Ordering::Acquire);
+        if latch != latch_seen {
+            latch_seen = latch;
+            let reason = latch_from_code(latch);
+            if let Some(path) = &latch_path
+                && let Err(e) = crate::latch::store(path, reason)
+            {
+                tracing::error!(station = name, error = %e, "safety latch not persisted");
+            }
+            if let Some(r) = reason
+                && !r.from_peer()
+                && handshake.paired()
+            {
+                let seq = control_seq;
+                control_seq = control_seq.wrapping_add(1);
+                let e_stop = r == FaultReason::EStop;
+                send_control(
+                    &mut link,
+                    &Message::Control(ControlMessage {
+                        seq,
+                        command: ControlCommand::Fault { e_stop },
+                    }),
+                );
+                tracing::warn!(
+                    station = name,
+                    reason = r.as_str(),
+                    "fault sent to the peer"
+                );
+            }
         }
         while let Ok(s) = status.try_recv() {
             if let Err(e) = link.publish_status(&s) {
@@ -523,40 +652,143 @@ fn refuse(shared: &Shared, station: &str, key: &str, why: &dyn std::fmt::Display
     }
 }
 
-/// Counts the samples skipped between the newest sequence number seen (`last`) and `seq`,
-/// and returns the new newest. A duplicate or a sample reordered by a few is not counted and
-/// does not move the newest; a jump far back is a restarted peer and starts counting afresh.
-fn count_lost(last: Option<u32>, seq: u32, lost: &AtomicU64) -> u32 {
-    const RESTART_JUMP: u32 = 10_000;
-    let Some(prev) = last else { return seq };
-    let forward = seq.wrapping_sub(prev);
-    if forward == 0 {
-        prev
-    } else if forward < u32::MAX / 2 {
-        lost.fetch_add(u64::from(forward - 1), Ordering::Relaxed);
-        seq
-    } else if prev.wrapping_sub(seq) > RESTART_JUMP {
-        seq
-    } else {
-        prev
+/// The age bound of a sample at its arrival (s, [`crate::supervisor`] module docs), from the
+/// newest of this station's sequence numbers sent and the sample's echo; `None` before the
+/// peer echoes.
+fn arrival_age_s(s: &Sample, last_sent_seq: Option<u32>, rate_hz: f64) -> Option<f64> {
+    if !s.flags.contains(protocol::SafetyFlags::ECHO) {
+        return None;
+    }
+    let periods = last_sent_seq?.wrapping_sub(s.echo_seq);
+    (periods < u32::MAX / 2)
+        .then(|| (f64::from(periods) / rate_hz - f64::from(s.echo_hold_ns) * 1e-9).max(0.0))
+}
+
+/// A command's name in the command log.
+fn command_name(command: &ControlCommand) -> &'static str {
+    match command {
+        ControlCommand::Start => "start",
+        ControlCommand::Stop => "stop",
+        ControlCommand::EStop => "e_stop",
+        ControlCommand::AcknowledgeFault => "acknowledge",
+        ControlCommand::SetParameter { .. } => "set_parameter",
+        ControlCommand::Fault { e_stop: true } => "peer_e_stop",
+        ControlCommand::Fault { e_stop: false } => "fault",
     }
 }
 
-/// Applies a control command from the peer or an operator: e-stop latches through the
-/// supervisor; acknowledge clears the e-stop request and the latched fault.
-fn take_command(command: ControlCommand, from: &'static str, name: &'static str, shared: &Shared) {
-    match command {
+/// The log entry of a command taken (`refused_because: None`) or refused.
+fn command_event(
+    channel: &'static str,
+    origin: String,
+    command: &'static str,
+    refused_because: Option<String>,
+) -> CommandEvent {
+    CommandEvent {
+        time_ns: crate::rt::monotonic_ns(),
+        channel,
+        origin,
+        command,
+        accepted: refused_because.is_none(),
+        refused_because,
+    }
+}
+
+/// Applies a command from the peer station's control channel. Stop is open to the peer: an
+/// e-stop or a fault it reports latches here ([`FaultReason::PeerEStop`],
+/// [`FaultReason::PeerFault`]). Resume is not: a peer's acknowledge, start or anything else
+/// is refused, logged and counted.
+fn take_peer_command(command: ControlCommand, name: &'static str, shared: &Shared) -> CommandEvent {
+    let what = command_name(&command);
+    let refused = match command {
+        ControlCommand::EStop | ControlCommand::Fault { e_stop: true } => {
+            tracing::warn!(
+                station = name,
+                from = "peer",
+                "e-stop received from the peer"
+            );
+            shared.peer_fault.store(2, Ordering::Release);
+            None
+        }
+        ControlCommand::Fault { e_stop: false } => {
+            tracing::warn!(
+                station = name,
+                from = "peer",
+                "fault received from the peer"
+            );
+            shared.peer_fault.fetch_max(1, Ordering::AcqRel);
+            None
+        }
+        _ => {
+            let n = shared.commands_refused.fetch_add(1, Ordering::Relaxed) + 1;
+            tracing::warn!(
+                station = name,
+                from = "peer",
+                command = what,
+                refused = n,
+                "command refused: only this site's operator may resume or start"
+            );
+            Some("only this site's operator may resume or start a station".to_owned())
+        }
+    };
+    command_event("peer", "peer".into(), what, refused)
+}
+
+/// Applies a command from this site's operator (`origin`, from a verified signature; `None`
+/// for an unsigned one): e-stop latches through the supervisor, from anyone; acknowledge
+/// clears the e-stop and the latched fault (the station stays idle) and start engages an idle
+/// station, from the operator only. A `Fault` is the peer's word, not an operator's.
+fn take_operator_command(
+    command: ControlCommand,
+    origin: Option<String>,
+    name: &'static str,
+    shared: &Shared,
+) -> CommandEvent {
+    let what = command_name(&command);
+    let signed = origin.is_some();
+    let refused = match command {
         ControlCommand::EStop => {
-            tracing::warn!(station = name, from, "e-stop received");
+            tracing::warn!(station = name, from = "operator", signed, "e-stop received");
             shared.e_stop.store(true, Ordering::Release);
+            None
+        }
+        ControlCommand::AcknowledgeFault | ControlCommand::Start if !signed => {
+            Some("no proof of this site's operator: only an e-stop is taken unsigned".to_owned())
         }
         ControlCommand::AcknowledgeFault => {
-            tracing::info!(station = name, from, "fault acknowledgement received");
+            tracing::info!(
+                station = name,
+                from = "operator",
+                "fault acknowledgement received"
+            );
             shared.e_stop.store(false, Ordering::Release);
             shared.acknowledge.store(true, Ordering::Release);
+            None
         }
-        other => tracing::info!(station = name, from, command = ?other, "command ignored"),
+        ControlCommand::Start => {
+            tracing::info!(station = name, from = "operator", "start received");
+            shared.start.store(true, Ordering::Release);
+            None
+        }
+        _ => Some("not an operator command".to_owned()),
+    };
+    if let Some(why) = &refused {
+        let n = shared.commands_refused.fetch_add(1, Ordering::Relaxed) + 1;
+        tracing::warn!(
+            station = name,
+            from = "operator",
+            command = what,
+            refused = n,
+            why = why.as_str(),
+            "command refused"
+        );
     }
+    command_event(
+        "operator",
+        origin.unwrap_or_else(|| "unsigned".into()),
+        what,
+        refused,
+    )
 }
 
 /// The per-period record the control thread hands the monitor.
@@ -618,12 +850,27 @@ struct Monitor {
     /// Every how many periods a trace point is taken, and the points of this interval.
     trace_every: u64,
     trace: Vec<TracePoint>,
+    /// The recording that failed, why, and the periods written before.
+    failed: Option<(PathBuf, String, u64)>,
 }
 
 impl Monitor {
-    fn record(&mut self, r: &PeriodRecord) -> Result<(), recording::RecordingError> {
-        if let Some(w) = self.writer.as_mut() {
-            w.write_period(r)?;
+    /// The recording failed: a safety event ([`FaultReason::RecordingFailed`]), not a silent
+    /// end of this thread. The writer is dropped (what it flushed stays readable); status and
+    /// transition logs go on.
+    fn recording_failed(&mut self, e: &recording::RecordingError) {
+        if let Some(w) = self.writer.take() {
+            tracing::error!(station = role_name(self.role), file = %w.path().display(),
+                error = %e, "recording failed: holding the station");
+            self.failed = Some((w.path().to_owned(), e.to_string(), w.counts().periods));
+        }
+    }
+
+    fn record(&mut self, r: &PeriodRecord) {
+        if let Some(w) = self.writer.as_mut()
+            && let Err(e) = w.write_period(r)
+        {
+            self.recording_failed(&e);
         }
         if let Some(prev) = self.last
             && (prev.state != r.state || prev.reason != r.reason)
@@ -655,8 +902,10 @@ impl Monitor {
                     "safety transition"
                 );
             }
-            if let Some(w) = self.writer.as_mut() {
-                w.write_event(&event)?;
+            if let Some(w) = self.writer.as_mut()
+                && let Err(e) = w.write_event(&event)
+            {
+                self.recording_failed(&e);
             }
         }
         let err = match self.role {
@@ -696,7 +945,6 @@ impl Monitor {
             self.window_start = Some((r.time_ns, r.period));
         }
         self.last = Some(*r);
-        Ok(())
     }
 
     fn status(&mut self, shared: &Shared, sessions: u32, lag: u64) -> Option<StationStatus> {
@@ -733,6 +981,7 @@ impl Monitor {
                 samples_received: shared.received.load(Ordering::Relaxed),
                 samples_lost: shared.lost.load(Ordering::Relaxed),
                 frames_rejected: shared.rejected.load(Ordering::Relaxed),
+                commands_refused: shared.commands_refused.load(Ordering::Relaxed),
             },
             tracking: TrackingStatus {
                 position_rms_error_m: (self.window_err_sq / self.window_n.max(1) as f64).sqrt(),
@@ -741,12 +990,23 @@ impl Monitor {
                 peak_force_n: self.window_peak_n,
                 passivity_observer_j: last.passivity_observer_j,
             },
-            recorder: self.writer.as_ref().map(|w| RecorderStatus {
-                file: w.path().display().to_string(),
-                periods_written: w.counts().periods,
-                overflows: shared.record_overflows.load(Ordering::Relaxed),
-                lag_periods: lag,
-            }),
+            recorder: match (&self.writer, &self.failed) {
+                (Some(w), _) => Some(RecorderStatus {
+                    file: w.path().display().to_string(),
+                    periods_written: w.counts().periods,
+                    overflows: shared.record_overflows.load(Ordering::Relaxed),
+                    lag_periods: lag,
+                    error: None,
+                }),
+                (None, Some((path, error, periods))) => Some(RecorderStatus {
+                    file: path.display().to_string(),
+                    periods_written: *periods,
+                    overflows: shared.record_overflows.load(Ordering::Relaxed),
+                    lag_periods: lag,
+                    error: Some(error.clone()),
+                }),
+                (None, None) => None,
+            },
             impairment: self.impairment.clone(),
             trace: std::mem::replace(&mut self.trace, Vec::with_capacity(MAX_TRACE_POINTS)),
         };
@@ -759,24 +1019,38 @@ impl Monitor {
     }
 }
 
-/// The monitor thread's loop: drain records until the control thread is done.
+/// The monitor thread's loop: drain records until the control thread is done. A recording
+/// that fails raises `recorder_failed` for the control thread and the loop goes on.
 fn monitor_loop(
     mut monitor: Monitor,
     mut records: rtrb::Consumer<PeriodRecord>,
+    commands: &mpsc::Receiver<CommandEvent>,
     status_tx: &mpsc::SyncSender<StationStatus>,
     shared: &Shared,
-) -> Result<Monitor, recording::RecordingError> {
+) -> Monitor {
     let (mut last_flush, mut last_status) = (Instant::now(), Instant::now());
     loop {
         let done = shared.rt_done.load(Ordering::Acquire);
         while let Ok(r) = records.pop() {
-            monitor.record(&r)?;
+            monitor.record(&r);
+        }
+        while let Ok(c) = commands.try_recv() {
+            if let Some(w) = monitor.writer.as_mut()
+                && let Err(e) = w.write_command(&c)
+            {
+                monitor.recording_failed(&e);
+            }
         }
         if last_flush.elapsed() >= FLUSH_INTERVAL / 2 {
-            if let Some(w) = monitor.writer.as_mut() {
-                w.flush()?;
+            if let Some(w) = monitor.writer.as_mut()
+                && let Err(e) = w.flush()
+            {
+                monitor.recording_failed(&e);
             }
             last_flush = Instant::now();
+        }
+        if monitor.failed.is_some() {
+            shared.recorder_failed.store(true, Ordering::Release);
         }
         if last_status.elapsed() >= STATUS_INTERVAL {
             let sessions = shared.session.load(Ordering::Relaxed);
@@ -787,7 +1061,7 @@ fn monitor_loop(
             last_status = Instant::now();
         }
         if done && records.is_empty() {
-            return Ok(monitor);
+            return monitor;
         }
         std::thread::sleep(Duration::from_millis(2));
     }
@@ -822,7 +1096,51 @@ where
         None => None,
     };
     let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<(), String>>();
-    let hello = options.hello;
+    let limits = *core.supervisor().limits();
+    let operator_key = match &options.operator_key {
+        Some(path) => Some(
+            protocol::operator::OperatorKey::read_or_create(path)
+                .map_err(|e| LiveError::OperatorKey(e.to_string()))?,
+        ),
+        None => None,
+    };
+    let command_key = protocol::keyexpr::TrialName::new(&options.trial)
+        .map(|t| {
+            protocol::keyexpr::StationKey::new(
+                t,
+                wire_role(role),
+                protocol::keyexpr::Stream::Command,
+            )
+            .to_string()
+        })
+        .map_err(|e| LiveError::Link(format!("trial name: {e}")))?;
+    let (commands_tx, commands_rx) = mpsc::sync_channel::<CommandEvent>(COMMAND_LOG_CAPACITY);
+    let initial_latch = (core.supervisor().state() == SafetyState::Faulted)
+        .then(|| core.supervisor().reason())
+        .flatten();
+    let peering = Peering {
+        role,
+        hello: options.hello,
+        jump_bound: JumpBound {
+            rate_hz: options.realtime.rate_hz,
+            max_age_s: limits
+                .expected_round_trip_s
+                .unwrap_or(0.0)
+                .max(limits.max_data_age_s),
+            margin_s: limits.seq_jump_margin_s,
+        },
+        verifier: CommandVerifier::new(
+            operator_key,
+            command_key,
+            protocol::operator::unix_now_ns(),
+        ),
+        commands: commands_tx,
+        latch_path: options.safety_state.clone(),
+        initial_latch,
+    };
+    shared
+        .latched
+        .store(latch_code(initial_latch), Ordering::Release);
     let io_fifo = options.realtime.io_fifo_priority;
     let packer = SamplePacker::new(
         options.samples_per_packet,
@@ -846,10 +1164,10 @@ where
                 Ok(link) => {
                     let _ = ready_tx.send(Ok(()));
                     if impairment == ImpairmentProfile::default() {
-                        pump(link, role, hello, rings, &status_rx, &shared, packer);
+                        pump(link, peering, rings, &status_rx, &shared, packer);
                     } else {
                         match Impaired::new(link, MonotonicClock::new(), impairment) {
-                            Ok(l) => pump(l, role, hello, rings, &status_rx, &shared, packer),
+                            Ok(l) => pump(l, peering, rings, &status_rx, &shared, packer),
                             Err(e) => {
                                 let _ = ready_tx.send(Err(e.to_string()));
                             }
@@ -891,12 +1209,13 @@ where
         period_ns: (1e9 / options.realtime.rate_hz) as u64,
         trace_every: ((options.realtime.rate_hz / TRACE_RATE_HZ).round() as u64).max(1),
         trace: Vec::with_capacity(MAX_TRACE_POINTS),
+        failed: None,
     };
     let monitor_thread = {
         let shared = shared.clone();
         std::thread::Builder::new()
             .name(format!("{}-monitor", role_name(role)))
-            .spawn(move || monitor_loop(monitor, rec_rx, &status_tx, &shared))
+            .spawn(move || monitor_loop(monitor, rec_rx, &commands_rx, &status_tx, &shared))
             .map_err(|e| LiveError::Thread(format!("starting the monitor thread: {e}")))?
     };
 
@@ -916,6 +1235,12 @@ where
             let (mut out_tx, mut rec_tx) = (out_tx, rec_tx);
             let mut session = 0;
             let mut last = (SafetyState::Idle, None);
+            // The first pairing engages by itself, unless the station came up with a latch;
+            // after that only the operator's start does (module docs, "Safety authority").
+            let mut auto_start = core.supervisor().state() != SafetyState::Faulted;
+            let mut recording_failed_at: Option<f64> = None;
+            let end_on_recording_failure = core.supervisor().limits().on_recording_failure
+                == RecordingFailureAction::HoldAndEnd;
             run_periodic(&realtime, &stop, Some(periods), &mut timing, |c| {
                 if shared.refused.load(Ordering::Acquire) != 0 || stop_request.requested() {
                     stop.store(true, Ordering::Relaxed);
@@ -925,7 +1250,9 @@ where
                     session = now_session;
                     while in_rx.pop().is_ok() {}
                     core.begin_session();
-                    core.supervisor().start();
+                    if std::mem::take(&mut auto_start) {
+                        core.supervisor().start();
+                    }
                 }
                 // A packet's samples one a period (`samples_to_play`); none is skipped: a
                 // `cdob` slave's playout needs each reference.
@@ -936,7 +1263,22 @@ where
                 }
                 if shared.acknowledge.swap(false, Ordering::AcqRel) {
                     core.supervisor().acknowledge(c.now_s);
+                    auto_start = false;
+                }
+                if shared.start.swap(false, Ordering::AcqRel) {
                     core.supervisor().start();
+                }
+                match shared.peer_fault.swap(0, Ordering::AcqRel) {
+                    0 => {}
+                    code => core.peer_reported_fault(code == 2),
+                }
+                if shared.recorder_failed.load(Ordering::Acquire) {
+                    core.set_recording_failed(true);
+                    let since = *recording_failed_at.get_or_insert(c.now_s);
+                    // Hold long enough for the status and the peer to show it, then end.
+                    if end_on_recording_failure && c.now_s - since >= RECORDING_FAILURE_HOLD_S {
+                        stop.store(true, Ordering::Relaxed);
+                    }
                 }
                 let e_stop = shared.e_stop.load(Ordering::Acquire);
                 let out = core.step(c.now_s, None, e_stop);
@@ -944,6 +1286,10 @@ where
                     shared.ring_drops.fetch_add(1, Ordering::Relaxed);
                 }
                 let reason = core.supervisor().reason();
+                let latched = (out.state == SafetyState::Faulted)
+                    .then_some(reason)
+                    .flatten();
+                shared.latched.store(latch_code(latched), Ordering::Release);
                 last = (out.state, reason);
                 let truth = core.device().simulated_truth();
                 if rec_tx.push(period_record(&c, &out, reason, truth)).is_err() {
@@ -961,8 +1307,7 @@ where
     let link = link_thread.join();
     let (outcomes, timing, last) =
         rt.map_err(|_| LiveError::Thread("the control thread panicked".into()))?;
-    let monitor =
-        monitor.map_err(|_| LiveError::Thread("the monitor thread panicked".into()))??;
+    let monitor = monitor.map_err(|_| LiveError::Thread("the monitor thread panicked".into()))?;
     link.map_err(|_| LiveError::Thread("the link thread panicked".into()))?;
     for o in &outcomes {
         if let Err(why) = &o.result {
@@ -977,13 +1322,14 @@ where
     if let Some(r) = reject_from_code(shared.refused.load(Ordering::Acquire)) {
         return Err(LiveError::Refused(r));
     }
-    let (recording, periods_recorded) = match monitor.writer {
-        Some(w) => {
+    let (recording, periods_recorded) = match (monitor.writer, &monitor.failed) {
+        (Some(w), _) => {
             let path = w.path().to_owned();
             let counts = w.finish()?;
             (Some(path), counts.periods)
         }
-        None => (None, 0),
+        (None, Some((path, _, periods))) => (Some(path.clone()), *periods),
+        (None, None) => (None, 0),
     };
     Ok(LiveSummary {
         role: role_name(role),
@@ -1008,6 +1354,9 @@ where
         recording,
         periods_recorded,
         recorder_overflows: shared.record_overflows.load(Ordering::Relaxed),
+        recording_error: monitor.failed.as_ref().map(|f| f.1.clone()),
+        commands_refused: shared.commands_refused.load(Ordering::Relaxed),
+        samples_lost: shared.lost.load(Ordering::Relaxed),
         interrupted: options.stop.requested(),
     })
 }
@@ -1033,20 +1382,6 @@ pub fn wire_role(role: Role) -> protocol::Role {
 mod tests {
     use super::*;
 
-    #[test]
-    fn lost_samples_are_the_forward_gaps_in_sequence_numbers() {
-        let lost = AtomicU64::new(0);
-        let mut last = None;
-        for seq in [10, 11, 14, 13, 14, 15, 20] {
-            last = Some(count_lost(last, seq, &lost));
-        }
-        // 12 and 13 skipped at 14 (13 arriving late is not un-counted), 16–19 at 20.
-        assert_eq!(lost.load(Ordering::Relaxed), 2 + 4);
-        assert_eq!(last, Some(20));
-        assert_eq!(count_lost(Some(50_000), 3, &lost), 3, "a restarted peer");
-        assert_eq!(count_lost(Some(u32::MAX), 1, &lost), 1, "wraps forward");
-        assert_eq!(lost.load(Ordering::Relaxed), 7);
-    }
     use crate::core::{Compensation, PassivityConfig, simulated_cores};
     use crate::handshake::PROTOCOL_VERSION;
     use crate::supervisor::SafetyLimits;
@@ -1084,6 +1419,8 @@ mod tests {
             // the other tests on both cores, it read 14.7 ms at 10 per packet). Packing is
             // `SamplePacker`'s test's, and the drills' over Zenoh.
             samples_per_packet: 1,
+            safety_state: None,
+            operator_key: None,
         }
     }
 
@@ -1274,10 +1611,44 @@ mod tests {
 
     /// A link that delivers `commands` on the control channel after the given numbers of
     /// polls, as an operator's console or the status service would send them.
+    /// When a command is injected, by the link thread's poll count, and how.
+    #[derive(Clone, Copy)]
+    enum Inject {
+        /// On the peer's control channel, as a peer station would send it.
+        Peer(ControlCommand),
+        /// On the operator channel, bare (no proof of identity).
+        Unsigned(ControlCommand),
+        /// On the operator channel, signed with the site's key as `test-console`.
+        Signed(ControlCommand),
+    }
+
+    /// A link that injects commands after some polls of the control channel (about one per
+    /// 100 µs link-thread poll).
     struct CommandsAfter<L> {
         inner: L,
         polls: u32,
-        commands: Vec<(u32, ControlCommand)>,
+        commands: Vec<(u32, Inject)>,
+        key: protocol::operator::OperatorKey,
+        station_key: String,
+        operator_queue: Vec<Frame>,
+    }
+
+    impl<L> CommandsAfter<L> {
+        fn new(
+            inner: L,
+            role: Role,
+            key_file: &std::path::Path,
+            commands: Vec<(u32, Inject)>,
+        ) -> Self {
+            Self {
+                inner,
+                polls: 0,
+                commands,
+                key: protocol::operator::OperatorKey::read_or_create(key_file).unwrap(),
+                station_key: format!("telehaptic/memory/{}/command", role_name(role)),
+                operator_queue: Vec::new(),
+            }
+        }
     }
 
     impl<L: Link> Link for CommandsAfter<L> {
@@ -1293,37 +1664,39 @@ mod tests {
         fn try_recv_control(&mut self) -> Result<Option<Frame>, protocol::LinkError> {
             self.polls += 1;
             if let Some(i) = self.commands.iter().position(|(at, _)| self.polls >= *at) {
-                let (_, command) = self.commands.remove(i);
-                let m = Message::Control(ControlMessage { seq: 0, command });
-                return Ok(Some(Frame::encode(1, &m).unwrap()));
+                let (_, inject) = self.commands.remove(i);
+                let m = |command| ControlMessage { seq: 0, command };
+                match inject {
+                    Inject::Peer(c) => {
+                        return Ok(Some(Frame::encode(1, &Message::Control(m(c))).unwrap()));
+                    }
+                    Inject::Unsigned(c) => self
+                        .operator_queue
+                        .push(Frame::encode(1, &Message::Control(m(c))).unwrap()),
+                    Inject::Signed(c) => {
+                        let env = self
+                            .key
+                            .sign(
+                                &self.station_key,
+                                &m(c),
+                                "test-console",
+                                protocol::operator::unix_now_ns(),
+                            )
+                            .unwrap();
+                        self.operator_queue.push(Frame::from_slice(&env).unwrap());
+                    }
+                }
             }
             self.inner.try_recv_control()
         }
+        fn try_recv_command(&mut self) -> Result<Option<Frame>, protocol::LinkError> {
+            Ok((!self.operator_queue.is_empty()).then(|| self.operator_queue.remove(0)))
+        }
     }
 
-    #[test]
-    fn an_e_stop_on_the_control_channel_latches_a_fault_until_acknowledged() {
-        let (a, b) = MemoryLink::pair(4096);
-        let dir = tempfile::tempdir().unwrap();
-        // The link thread polls about every 60 µs: e-stop after ~0.5 s, acknowledge ~0.4 s later.
-        let slave_link = CommandsAfter {
-            inner: b,
-            polls: 0,
-            commands: vec![
-                (8_000, ControlCommand::EStop),
-                (14_000, ControlCommand::AcknowledgeFault),
-            ],
-        };
-        let (m, s) = run_pair(
-            a,
-            slave_link,
-            options(Role::Master, 7, 3.0, None),
-            options(Role::Slave, 7, 3.0, Some(dir.path().join("s.mcap"))),
-        );
-        m.unwrap();
-        let r = recording::read::read_recording(s.recording.as_ref().unwrap()).unwrap();
-        let events: Vec<(String, Option<String>)> = r
-            .events
+    /// `(to, reason)` of every transition in a recording.
+    fn transitions_of(r: &recording::read::Recording) -> Vec<(String, Option<String>)> {
+        r.events
             .iter()
             .map(|e| {
                 (
@@ -1331,25 +1704,118 @@ mod tests {
                     e["reason"].as_str().map(str::to_owned),
                 )
             })
-            .collect();
-        let fault = events
-            .iter()
-            .position(|e| e == &("faulted".to_owned(), Some("e_stop".to_owned())))
-            .unwrap_or_else(|| panic!("no e-stop fault: {events:?}"));
-        let after: Vec<&str> = events[fault + 1..].iter().map(|e| e.0.as_str()).collect();
-        // Acknowledged: `Faulted` → `Idle` → (started again) `Aligning` in one period, then
-        // engaged after the alignment.
-        assert!(
-            after.len() >= 2 && after[..2] == ["aligning", "engaged"],
-            "{events:?}"
+            .collect()
+    }
+
+    #[test]
+    fn a_peer_may_stop_a_station_but_only_its_operator_resumes_and_starts_it() {
+        let (a, b) = MemoryLink::pair(4096);
+        let dir = tempfile::tempdir().unwrap();
+        let key = dir.path().join("operator.key");
+        use ControlCommand::{AcknowledgeFault as Ack, EStop, Start};
+        // At ~0.8 s a peer e-stop reaches the slave; then the peer, and an operator without
+        // the key, try to acknowledge it; the operators acknowledge both stations (~1.1 s),
+        // and start them ~1 s later.
+        let slave_link = CommandsAfter::new(
+            b,
+            Role::Slave,
+            &key,
+            vec![
+                (8_000, Inject::Peer(EStop)),
+                (9_000, Inject::Peer(Ack)),
+                (10_000, Inject::Unsigned(Ack)),
+                (11_000, Inject::Signed(Ack)),
+                (20_000, Inject::Signed(Start)),
+            ],
         );
-        assert_eq!(events[fault - 1].0, "engaged", "{events:?}");
-        // While faulted, the slave held its pose: its current is the hold's, never the law's.
-        let faulted: Vec<_> = r
-            .periods
+        let master_link = CommandsAfter::new(
+            a,
+            Role::Master,
+            &key,
+            vec![
+                (11_000, Inject::Signed(Ack)),
+                (20_000, Inject::Signed(Start)),
+            ],
+        );
+        let with_key = |mut o: LiveOptions| {
+            o.operator_key = Some(key.clone());
+            o
+        };
+        let (m, s) = run_pair(
+            master_link,
+            slave_link,
+            with_key(options(
+                Role::Master,
+                7,
+                4.0,
+                Some(dir.path().join("m.mcap")),
+            )),
+            with_key(options(
+                Role::Slave,
+                7,
+                4.0,
+                Some(dir.path().join("s.mcap")),
+            )),
+        );
+        let m = m.unwrap();
+        assert_eq!((s.commands_refused, m.commands_refused), (2, 0), "{s:?}");
+        let rs = recording::read::read_recording(s.recording.as_ref().unwrap()).unwrap();
+        let rm = recording::read::read_recording(m.recording.as_ref().unwrap()).unwrap();
+        let (ts, tm) = (transitions_of(&rs), transitions_of(&rm));
+        let named = |to: &str, reason: Option<&str>| (to.to_owned(), reason.map(str::to_owned));
+        // The slave: stopped by its peer, held through both refused acknowledges, idle after
+        // its operator's, and moving again only after the start.
+        assert_eq!(
+            ts,
+            [
+                named("aligning", None),
+                named("engaged", None),
+                named("faulted", Some("peer_e_stop")),
+                named("idle", None),
+                named("aligning", None),
+                named("engaged", None),
+            ],
+            "slave"
+        );
+        // The master: its peer's fault flag faulted it too.
+        assert_eq!(
+            tm,
+            [
+                named("aligning", None),
+                named("engaged", None),
+                named("faulted", Some("peer_fault")),
+                named("idle", None),
+                named("aligning", None),
+                named("engaged", None),
+            ],
+            "master"
+        );
+        // Idle (acknowledged, not started) until the start, 9 000 polls later: longer than an
+        // alignment (0.2 s), so it did not start by itself (0.4 s measured).
+        let idle = rs.periods.iter().filter(|p| p["state"] == "idle").count();
+        assert!(idle > 3_000, "{idle} idle periods");
+        // The slave's command log: every command with its origin, taken or refused.
+        let log: Vec<(String, String, bool)> = rs
+            .commands
             .iter()
-            .filter(|p| p["state"] == "faulted")
+            .map(|c| {
+                (
+                    c["origin"].as_str().unwrap().to_owned(),
+                    c["command"].as_str().unwrap().to_owned(),
+                    c["accepted"].as_bool().unwrap(),
+                )
+            })
             .collect();
-        assert!(faulted.len() > 100, "{} faulted periods", faulted.len());
+        let entry = |o: &str, c: &str, ok| (o.to_owned(), c.to_owned(), ok);
+        assert_eq!(
+            log,
+            [
+                entry("peer", "e_stop", true),
+                entry("peer", "acknowledge", false),
+                entry("unsigned", "acknowledge", false),
+                entry("test-console", "acknowledge", true),
+                entry("test-console", "start", true),
+            ]
+        );
     }
 }

@@ -211,7 +211,7 @@ pub struct PeriodClock {
     pub lateness_ns: u64,
 }
 
-fn monotonic_ns() -> u64 {
+pub(crate) fn monotonic_ns() -> u64 {
     let t = clock_gettime(ClockId::CLOCK_MONOTONIC).unwrap_or(nix::sys::time::TimeSpec::new(0, 0));
     (t.tv_sec() as u64) * 1_000_000_000 + t.tv_nsec() as u64
 }

@@ -47,6 +47,22 @@ pub struct StationConfig {
     /// How samples go on the wire.
     #[serde(default)]
     pub link: LinkConfig,
+    /// Who may resume and start this station.
+    #[serde(default)]
+    pub operator: OperatorConfig,
+}
+
+/// Who may resume and start this station (`[operator]`): commands on its `…/command` key
+/// signed with its site's operator key ([`protocol::operator`]). An e-stop is taken from
+/// anyone.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OperatorConfig {
+    /// The site's operator key (64 hex digits, mode 600), created if missing; by default
+    /// `$TELEHAPTIC_OPERATOR_KEY`, else `~/.config/telehaptic/operator.key`
+    /// ([`protocol::operator::default_key_path`]), which web-status on the same host reads too.
+    #[serde(default)]
+    pub key_file: Option<PathBuf>,
 }
 
 /// How a station's samples go on the wire (`[link]`).
@@ -436,12 +452,31 @@ pub fn run_station(role: Role, args: &StationArgs) -> Result<LiveSummary> {
     };
     let trial = TrialName::new(&args.trial).with_context(|| format!("--trial {:?}", args.trial))?;
     let virtual_trial = scenario.virtual_trial()?;
-    let (master, slave) = simulated_cores(
+    let (mut master, mut slave) = simulated_cores(
         &virtual_trial.rig,
         virtual_trial.compensation,
         virtual_trial.passivity,
         virtual_trial.limits,
     )?;
+    // A latched e-stop or fault survives a restart (`latch`): the station comes up faulted.
+    let state_dir = args
+        .record_dir
+        .clone()
+        .unwrap_or_else(|| config.recording.dir.clone());
+    std::fs::create_dir_all(&state_dir)
+        .with_context(|| format!("creating {}", state_dir.display()))?;
+    let latch_path = crate::latch::path_in(&state_dir, role_name(role));
+    if let Some(reason) = crate::latch::load(&latch_path)? {
+        tracing::warn!(
+            station = role_name(role),
+            reason = reason.as_str(),
+            latch = %latch_path.display(),
+            "a latched fault persists from an earlier run: starting faulted; the operator's \
+             acknowledge and start resume"
+        );
+        master.supervisor().latch(reason, 0.0);
+        slave.supervisor().latch(reason, 0.0);
+    }
     let scaling = master.scaling();
     let hello = Hello {
         role: wire_role(role),
@@ -495,6 +530,14 @@ pub fn run_station(role: Role, args: &StationArgs) -> Result<LiveSummary> {
         compensation: scenario.compensation.name(),
         recording,
         stop: stop_on_signals()?,
+        safety_state: Some(latch_path),
+        operator_key: Some(
+            config
+                .operator
+                .key_file
+                .clone()
+                .unwrap_or_else(protocol::operator::default_key_path),
+        ),
     };
     let summary = match role {
         Role::Master => run_live(role, master, open, &options)?,

@@ -10,12 +10,27 @@
 //!  Faulted ◄──── any state: NaN/inf, force / position / velocity limit, e-stop
 //! ```
 //!
-//! - **Watchdog** on the time since the newest remote sample *arrived* (not its send time, which
-//!   an injected or real delay makes old by design): default 20 ms, at most
-//!   [`MAX_WATCHDOG_S`]. Expiry while aligning or engaged → `SafeHold`; fresh samples again →
-//!   `Aligning` (re-align, ramp forces from zero), never a jump.
+//! - **Fresh data** is data that both *arrived* recently and is *young*:
+//!   - the watchdog on the time since the newest remote sample arrived: default 20 ms, at most
+//!     [`MAX_WATCHDOG_S`];
+//!   - the data's age, an upper bound from sequence numbers alone (no clock sync): the peer
+//!     sent the sample after it had received this station's sample `echo_seq`, and held it
+//!     `echo_hold` before sending, so the sample is at most `(seq_now − echo_seq)·T − echo_hold`
+//!     old ([`crate::core`] computes it). The bound it is held to is the round trip the trial is
+//!     configured for ([`SafetyLimits::expected_round_trip_s`]) or, when none is, the largest age
+//!     seen while first aligning in a session (capped at [`SafetyLimits::max_data_age_s`]), plus
+//!     [`SafetyLimits::data_age_margin_s`]. A 2 s delay thus holds a pair that paired at 10 ms,
+//!     while a 400 ms profile still runs.
+//!
+//!   Stale data while aligning or engaged → `SafeHold` (`watchdog_expired` or `stale_data`);
+//!   fresh data again → `Aligning` (re-align, ramp forces from zero), never a jump.
 //! - **Faults** latch with their [`FaultReason`] until acknowledged; acknowledging returns to
-//!   `Idle`, and a new `start` is needed to move again.
+//!   `Idle`, and only a new [`Supervisor::start`] moves it again. A fault at the peer (its
+//!   sample's `FAULT` flag or its `Fault` control message) latches here too, as `peer_e_stop` or
+//!   `peer_fault`, unless this station is idle; a station does not start while its peer reports
+//!   a fault.
+//! - **A recorder failure** holds the station (`recording_failed`) for as long as it lasts, or
+//!   latches a fault, as [`SafetyLimits::on_recording_failure`] says.
 //! - **Aligning** lasts `align_s`: the station core ramps its force channel from zero and pulls
 //!   the position offset it found at entry to zero over that time.
 //!
@@ -72,8 +87,18 @@ pub enum FaultReason {
     VelocityLimit,
     /// A non-finite measurement, estimate or command.
     NonFinite,
-    /// An e-stop from the control channel or the operator.
+    /// An e-stop from this station's operator.
     EStop,
+    /// The remote data is older than the trial's bound (SafeHold, not a latched fault).
+    StaleData,
+    /// The peer reported an e-stop (its samples' `E_STOP` flag or its `Fault` message).
+    PeerEStop,
+    /// The peer reported a latched fault.
+    PeerFault,
+    /// A received position or velocity outside the stroke or the velocity limit.
+    RemoteEnvelope,
+    /// The recording could not be written.
+    RecordingFailed,
 }
 
 impl FaultReason {
@@ -87,8 +112,52 @@ impl FaultReason {
             Self::VelocityLimit => "velocity_limit",
             Self::NonFinite => "non_finite",
             Self::EStop => "e_stop",
+            Self::StaleData => "stale_data",
+            Self::PeerEStop => "peer_e_stop",
+            Self::PeerFault => "peer_fault",
+            Self::RemoteEnvelope => "remote_envelope",
+            Self::RecordingFailed => "recording_failed",
         }
     }
+
+    /// The reason named `name` ([`FaultReason::as_str`]), for a persisted latch.
+    #[must_use]
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|r| r.as_str() == name)
+    }
+
+    /// Every reason.
+    pub const ALL: [FaultReason; 11] = [
+        Self::WatchdogExpired,
+        Self::ForceLimit,
+        Self::PositionLimit,
+        Self::VelocityLimit,
+        Self::NonFinite,
+        Self::EStop,
+        Self::StaleData,
+        Self::PeerEStop,
+        Self::PeerFault,
+        Self::RemoteEnvelope,
+        Self::RecordingFailed,
+    ];
+
+    /// Whether this reason came from the peer (the runtime does not report it back to the
+    /// peer by control message).
+    #[must_use]
+    pub fn from_peer(self) -> bool {
+        matches!(self, Self::PeerEStop | Self::PeerFault)
+    }
+}
+
+/// What a station does when its recording cannot be written (`[safety] on_recording_failure`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RecordingFailureAction {
+    /// Hold (`safe_hold`, reason `recording_failed`) and end the trial (default).
+    #[default]
+    HoldAndEnd,
+    /// Latch a `recording_failed` fault: the trial stays up, stopped, until acknowledged.
+    Fault,
 }
 
 /// The limits the supervisor enforces.
@@ -113,6 +182,30 @@ pub struct SafetyLimits {
     /// How long re-alignment takes (s).
     #[serde(default = "default_align_s")]
     pub align_s: f64,
+    /// The round trip the trial is configured for (s): remote data older than this plus
+    /// `data_age_margin_s` holds the station. When absent, the bound is measured while first
+    /// aligning in each session (module docs).
+    #[serde(default)]
+    pub expected_round_trip_s: Option<f64>,
+    /// The most a round trip measured at pairing may be (s): a pair that pairs over a longer
+    /// one does not engage unless `expected_round_trip_s` says so.
+    #[serde(default = "default_max_data_age_s")]
+    pub max_data_age_s: f64,
+    /// Slack on the data-age bound (s): jitter, packetisation and a `cdob` slave's playout.
+    #[serde(default = "default_data_age_margin_s")]
+    pub data_age_margin_s: f64,
+    /// How far ahead of the last accepted sample a sequence number may jump, beyond what the
+    /// peer's rate and the time since can explain (s of periods); further is refused as
+    /// forged, and a resync happens only through the handshake.
+    #[serde(default = "default_seq_jump_margin_s")]
+    pub seq_jump_margin_s: f64,
+    /// Largest force the master renders to the operator (N); the master's device rating
+    /// (rated current × thrust constant) when absent.
+    #[serde(default)]
+    pub master_force_limit_n: Option<f64>,
+    /// What a failed recording does.
+    #[serde(default)]
+    pub on_recording_failure: RecordingFailureAction,
 }
 
 fn default_watchdog_s() -> f64 {
@@ -133,6 +226,15 @@ fn default_velocity_limit_m_s() -> f64 {
 fn default_align_s() -> f64 {
     0.2
 }
+fn default_max_data_age_s() -> f64 {
+    1.0
+}
+fn default_data_age_margin_s() -> f64 {
+    0.03
+}
+fn default_seq_jump_margin_s() -> f64 {
+    0.1
+}
 
 impl Default for SafetyLimits {
     fn default() -> Self {
@@ -143,6 +245,12 @@ impl Default for SafetyLimits {
             position_max_m: default_position_max_m(),
             velocity_limit_m_s: default_velocity_limit_m_s(),
             align_s: default_align_s(),
+            expected_round_trip_s: None,
+            max_data_age_s: default_max_data_age_s(),
+            data_age_margin_s: default_data_age_margin_s(),
+            seq_jump_margin_s: default_seq_jump_margin_s(),
+            master_force_limit_n: None,
+            on_recording_failure: RecordingFailureAction::default(),
         }
     }
 }
@@ -174,6 +282,17 @@ impl SafetyLimits {
             ("force_limit_n", self.force_limit_n),
             ("velocity_limit_m_s", self.velocity_limit_m_s),
             ("align_s", self.align_s),
+            ("max_data_age_s", self.max_data_age_s),
+            ("data_age_margin_s", self.data_age_margin_s),
+            ("seq_jump_margin_s", self.seq_jump_margin_s),
+            (
+                "expected_round_trip_s",
+                self.expected_round_trip_s.unwrap_or(1.0),
+            ),
+            (
+                "master_force_limit_n",
+                self.master_force_limit_n.unwrap_or(1.0),
+            ),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return bad(field, format!("{v} must be positive and finite"));
@@ -202,6 +321,15 @@ pub struct SupervisorInputs {
     pub now_s: f64,
     /// When the newest remote sample arrived (s), if any ever did.
     pub last_arrival_s: Option<f64>,
+    /// The newest remote sample's age bound (s, module docs), once the peer echoes this
+    /// station's samples; `None` before.
+    pub data_age_s: Option<f64>,
+    /// A fault the peer reports: [`FaultReason::PeerEStop`] or [`FaultReason::PeerFault`].
+    pub peer_fault: Option<FaultReason>,
+    /// The newest remote sample is outside the stroke or the velocity limit.
+    pub remote_out_of_envelope: bool,
+    /// The recording cannot be written.
+    pub recording_failed: bool,
     /// Measured position (m).
     pub position_m: f64,
     /// Estimated velocity (m/s).
@@ -210,8 +338,29 @@ pub struct SupervisorInputs {
     pub limited_force_n: f64,
     /// The command about to be written (A).
     pub current_ref_a: f64,
-    /// An e-stop was requested.
+    /// An e-stop was requested by this station's operator.
     pub e_stop: bool,
+}
+
+impl SupervisorInputs {
+    /// Nothing wrong at `now_s`, the newest sample arrived at `last_arrival_s` and is
+    /// `data_age_s` old: the base a caller fills in.
+    #[must_use]
+    pub fn nominal(now_s: f64, last_arrival_s: Option<f64>, data_age_s: Option<f64>) -> Self {
+        Self {
+            now_s,
+            last_arrival_s,
+            data_age_s,
+            peer_fault: None,
+            remote_out_of_envelope: false,
+            recording_failed: false,
+            position_m: 0.0,
+            velocity_m_s: 0.0,
+            limited_force_n: 0.0,
+            current_ref_a: 0.0,
+            e_stop: false,
+        }
+    }
 }
 
 /// The supervisor (see the module docs).
@@ -223,6 +372,10 @@ pub struct Supervisor {
     entered_s: f64,
     transitions: u64,
     start_requested: bool,
+    /// The largest data age seen while measuring the session's bound, and until when it is
+    /// measured (`None`: not yet started this session).
+    age_baseline_s: f64,
+    measure_until_s: Option<f64>,
 }
 
 impl Supervisor {
@@ -239,6 +392,8 @@ impl Supervisor {
             entered_s: 0.0,
             transitions: 0,
             start_requested: false,
+            age_baseline_s: 0.0,
+            measure_until_s: None,
         })
     }
 
@@ -266,14 +421,16 @@ impl Supervisor {
         &self.limits
     }
 
-    /// Asks to start: from `Idle`, the next update with fresh remote data begins aligning.
+    /// Asks to start: from `Idle`, the next update with fresh remote data from a peer that
+    /// reports no fault begins aligning. Ignored in any other state.
     pub fn start(&mut self) {
         if self.state == SafetyState::Idle {
             self.start_requested = true;
         }
     }
 
-    /// Acknowledges a latched fault: `Faulted` → `Idle`. Returns whether it did.
+    /// Acknowledges a latched fault: `Faulted` → `Idle`, with no start pending (engaging
+    /// needs [`Supervisor::start`]). Returns whether it did.
     pub fn acknowledge(&mut self, now_s: f64) -> bool {
         if self.state == SafetyState::Faulted {
             self.start_requested = false;
@@ -282,6 +439,31 @@ impl Supervisor {
         } else {
             false
         }
+    }
+
+    /// Latches `reason` as a fault now: a station restarted with a persisted latch comes up
+    /// faulted.
+    pub fn latch(&mut self, reason: FaultReason, now_s: f64) {
+        self.start_requested = false;
+        self.enter(SafetyState::Faulted, Some(reason), now_s);
+    }
+
+    /// A new session with a (possibly restarted) peer: its data-age bound is measured again.
+    pub fn begin_session(&mut self) {
+        self.measure_until_s = None;
+        self.age_baseline_s = 0.0;
+    }
+
+    /// The data-age bound in force (s): configured, measured, or while measuring the ceiling.
+    #[must_use]
+    pub fn data_age_limit_s(&self, now_s: f64) -> f64 {
+        let l = &self.limits;
+        let base = match (l.expected_round_trip_s, self.measure_until_s) {
+            (Some(rt), _) => rt,
+            (None, Some(until)) if now_s >= until => self.age_baseline_s,
+            (None, _) => l.max_data_age_s,
+        };
+        base + l.data_age_margin_s
     }
 
     /// How far alignment has come, 0 → 1 (1 when engaged, 0 when not moving).
@@ -305,9 +487,11 @@ impl Supervisor {
         }
     }
 
-    /// Evaluates one period and returns the state to act on.
-    pub fn update(&mut self, i: &SupervisorInputs) -> SafetyState {
-        let fault = if !(i.position_m.is_finite()
+    /// The latched fault `i` calls for, if any, in order of precedence.
+    fn fault(&self, i: &SupervisorInputs) -> Option<FaultReason> {
+        let l = &self.limits;
+        let moving = !matches!(self.state, SafetyState::Idle | SafetyState::Faulted);
+        if !(i.position_m.is_finite()
             && i.velocity_m_s.is_finite()
             && i.limited_force_n.is_finite()
             && i.current_ref_a.is_finite())
@@ -315,45 +499,80 @@ impl Supervisor {
             Some(FaultReason::NonFinite)
         } else if i.e_stop {
             Some(FaultReason::EStop)
-        } else if i.limited_force_n.abs() > self.limits.force_limit_n {
+        } else if i.recording_failed && l.on_recording_failure == RecordingFailureAction::Fault {
+            Some(FaultReason::RecordingFailed)
+        } else if i.limited_force_n.abs() > l.force_limit_n {
             Some(FaultReason::ForceLimit)
-        } else if i.position_m < self.limits.position_min_m
-            || i.position_m > self.limits.position_max_m
-        {
+        } else if i.position_m < l.position_min_m || i.position_m > l.position_max_m {
             Some(FaultReason::PositionLimit)
-        } else if i.velocity_m_s.abs() > self.limits.velocity_limit_m_s {
+        } else if i.velocity_m_s.abs() > l.velocity_limit_m_s {
             Some(FaultReason::VelocityLimit)
+        } else if moving && let Some(peer) = i.peer_fault {
+            Some(peer)
+        } else if moving && i.remote_out_of_envelope {
+            Some(FaultReason::RemoteEnvelope)
         } else {
             None
-        };
-        if let Some(reason) = fault {
+        }
+    }
+
+    /// Evaluates one period and returns the state to act on.
+    pub fn update(&mut self, i: &SupervisorInputs) -> SafetyState {
+        if let Some(reason) = self.fault(i) {
             if self.state != SafetyState::Faulted {
-                self.enter(SafetyState::Faulted, Some(reason), i.now_s);
+                self.latch(reason, i.now_s);
             }
             return self.state;
         }
-        let fresh = i
+        if self.state == SafetyState::Faulted {
+            return self.state;
+        }
+        if i.recording_failed {
+            self.start_requested = false;
+            self.enter(
+                SafetyState::SafeHold,
+                Some(FaultReason::RecordingFailed),
+                i.now_s,
+            );
+            return self.state;
+        }
+        let arrived = i
             .last_arrival_s
             .is_some_and(|t| i.now_s - t <= self.limits.watchdog_s);
-        match self.state {
-            SafetyState::Idle if self.start_requested && fresh => {
+        let young = i
+            .data_age_s
+            .is_some_and(|a| a <= self.data_age_limit_s(i.now_s));
+        let stale = match (arrived, young) {
+            (true, true) => None,
+            (false, _) => Some(FaultReason::WatchdogExpired),
+            (true, false) => Some(FaultReason::StaleData),
+        };
+        match (self.state, stale) {
+            (SafetyState::Idle, None) if self.start_requested && i.peer_fault.is_none() => {
                 self.start_requested = false;
                 self.enter(SafetyState::Aligning, None, i.now_s);
             }
-            SafetyState::Aligning | SafetyState::Engaged if !fresh => {
-                self.enter(
-                    SafetyState::SafeHold,
-                    Some(FaultReason::WatchdogExpired),
-                    i.now_s,
-                );
+            (SafetyState::Aligning | SafetyState::Engaged | SafetyState::SafeHold, Some(r)) => {
+                self.enter(SafetyState::SafeHold, Some(r), i.now_s);
             }
-            SafetyState::Aligning if i.now_s - self.entered_s >= self.limits.align_s => {
+            (SafetyState::Aligning, None) if i.now_s - self.entered_s >= self.limits.align_s => {
                 self.enter(SafetyState::Engaged, None, i.now_s);
             }
-            SafetyState::SafeHold if fresh => {
+            (SafetyState::SafeHold, None) => {
                 self.enter(SafetyState::Aligning, None, i.now_s);
             }
             _ => {}
+        }
+        // The session's data-age bound: the largest age seen while first aligning.
+        if self.state == SafetyState::Aligning
+            && let Some(age) = i.data_age_s
+        {
+            let until = *self
+                .measure_until_s
+                .get_or_insert(i.now_s + self.limits.align_s);
+            if i.now_s < until {
+                self.age_baseline_s = self.age_baseline_s.max(age);
+            }
         }
         self.state
     }
@@ -363,16 +582,21 @@ impl Supervisor {
 mod tests {
     use super::*;
 
+    /// Fresh, young (10 ms old) data that arrived at `last_arrival_s`.
     fn inputs(now_s: f64, last_arrival_s: Option<f64>) -> SupervisorInputs {
-        SupervisorInputs {
-            now_s,
-            last_arrival_s,
-            position_m: 0.0,
-            velocity_m_s: 0.0,
-            limited_force_n: 0.0,
-            current_ref_a: 0.0,
-            e_stop: false,
+        SupervisorInputs::nominal(now_s, last_arrival_s, Some(0.01))
+    }
+
+    /// A supervisor engaged at 0.201 s, its data-age bound measured at 10 ms.
+    fn engaged() -> Supervisor {
+        let mut s = Supervisor::new(SafetyLimits::default()).unwrap();
+        s.start();
+        let mut t = 0.0;
+        while s.update(&inputs(t, Some(t))) != SafetyState::Engaged {
+            t += 0.001;
+            assert!(t < 1.0, "never engaged");
         }
+        s
     }
 
     #[test]
@@ -459,6 +683,134 @@ mod tests {
             assert_eq!(s.update(&bad), SafetyState::Faulted, "{reason:?}");
             assert_eq!(s.reason(), Some(reason));
         }
+    }
+
+    #[test]
+    fn old_data_holds_and_stays_held_while_it_is_old_then_young_data_realigns() {
+        let mut s = engaged();
+        // Measured at pairing: 10 ms, plus the 30 ms margin.
+        assert!((s.data_age_limit_s(1.0) - 0.04).abs() < 1e-12);
+        let at = |t: f64, age: f64| SupervisorInputs::nominal(t, Some(t), Some(age));
+        assert_eq!(s.update(&at(1.0, 0.039)), SafetyState::Engaged);
+        // Samples keep arriving, but 2 s old: held, and held while they stay old.
+        assert_eq!(s.update(&at(1.001, 2.0)), SafetyState::SafeHold);
+        assert_eq!(s.reason(), Some(FaultReason::StaleData));
+        for k in 0..100 {
+            assert_eq!(
+                s.update(&at(1.002 + 0.01 * f64::from(k), 2.0)),
+                SafetyState::SafeHold
+            );
+        }
+        // Unknown age (no echo yet) is not young either.
+        assert_eq!(
+            s.update(&SupervisorInputs::nominal(2.5, Some(2.5), None)),
+            SafetyState::SafeHold
+        );
+        // Young again: re-align, then engage.
+        assert_eq!(s.update(&at(3.0, 0.012)), SafetyState::Aligning);
+        assert_eq!(s.update(&at(3.3, 0.012)), SafetyState::Engaged);
+    }
+
+    #[test]
+    fn a_configured_round_trip_runs_a_long_delay_and_a_ceiling_bounds_a_measured_one() {
+        let limits = SafetyLimits {
+            expected_round_trip_s: Some(0.8),
+            ..SafetyLimits::default()
+        };
+        let mut s = Supervisor::new(limits).unwrap();
+        s.start();
+        let at = |t: f64, age: f64| SupervisorInputs::nominal(t, Some(t), Some(age));
+        assert_eq!(s.update(&at(0.0, 0.81)), SafetyState::Aligning);
+        assert_eq!(s.update(&at(0.3, 0.82)), SafetyState::Engaged);
+        // Unconfigured: a pair that pairs over a 3 s round trip never starts (1 s ceiling).
+        let mut s = Supervisor::new(SafetyLimits::default()).unwrap();
+        s.start();
+        for k in 0..50 {
+            let t = 0.01 * f64::from(k);
+            assert_eq!(s.update(&at(t, 3.0)), SafetyState::Idle);
+        }
+    }
+
+    #[test]
+    fn a_peer_fault_latches_here_unless_idle_and_blocks_a_start() {
+        let mut s = engaged();
+        let peer = SupervisorInputs {
+            peer_fault: Some(FaultReason::PeerEStop),
+            ..inputs(0.5, Some(0.5))
+        };
+        assert_eq!(s.update(&peer), SafetyState::Faulted);
+        assert_eq!(s.reason(), Some(FaultReason::PeerEStop));
+        assert!(s.acknowledge(0.6));
+        // Idle while the peer still reports its fault: not faulted again, and a start waits.
+        s.start();
+        for k in 0..10 {
+            let t = 0.61 + 0.01 * f64::from(k);
+            let still = SupervisorInputs {
+                peer_fault: Some(FaultReason::PeerFault),
+                ..inputs(t, Some(t))
+            };
+            assert_eq!(s.update(&still), SafetyState::Idle);
+        }
+        // The peer is acknowledged: the pending start goes ahead.
+        assert_eq!(s.update(&inputs(0.8, Some(0.8))), SafetyState::Aligning);
+    }
+
+    #[test]
+    fn an_acknowledge_alone_leaves_the_station_idle_until_start() {
+        let mut s = engaged();
+        let stop = SupervisorInputs {
+            e_stop: true,
+            ..inputs(0.5, Some(0.5))
+        };
+        assert_eq!(s.update(&stop), SafetyState::Faulted);
+        assert!(s.acknowledge(0.6));
+        for k in 0..100 {
+            let t = 0.6 + 0.001 * f64::from(k);
+            assert_eq!(s.update(&inputs(t, Some(t))), SafetyState::Idle);
+        }
+        s.start();
+        assert_eq!(s.update(&inputs(0.71, Some(0.71))), SafetyState::Aligning);
+        // A restored latch comes up faulted.
+        let mut r = Supervisor::new(SafetyLimits::default()).unwrap();
+        r.latch(FaultReason::EStop, 0.0);
+        r.start();
+        assert_eq!(r.update(&inputs(0.01, Some(0.01))), SafetyState::Faulted);
+        assert_eq!(FaultReason::from_name("e_stop"), Some(FaultReason::EStop));
+        assert!(
+            FaultReason::ALL
+                .iter()
+                .all(|r| FaultReason::from_name(r.as_str()) == Some(*r))
+        );
+    }
+
+    #[test]
+    fn a_remote_outside_the_envelope_faults_a_moving_station_and_a_failed_recorder_holds() {
+        let mut s = engaged();
+        let bad = SupervisorInputs {
+            remote_out_of_envelope: true,
+            ..inputs(0.5, Some(0.5))
+        };
+        assert_eq!(s.update(&bad), SafetyState::Faulted);
+        assert_eq!(s.reason(), Some(FaultReason::RemoteEnvelope));
+        let mut s = engaged();
+        let failed = SupervisorInputs {
+            recording_failed: true,
+            ..inputs(0.5, Some(0.5))
+        };
+        assert_eq!(s.update(&failed), SafetyState::SafeHold);
+        assert_eq!(s.reason(), Some(FaultReason::RecordingFailed));
+        assert_eq!(
+            s.update(&failed),
+            SafetyState::SafeHold,
+            "held while it lasts"
+        );
+        let limits = SafetyLimits {
+            on_recording_failure: RecordingFailureAction::Fault,
+            ..SafetyLimits::default()
+        };
+        let mut s = Supervisor::new(limits).unwrap();
+        assert_eq!(s.update(&failed), SafetyState::Faulted);
+        assert_eq!(s.reason(), Some(FaultReason::RecordingFailed));
     }
 
     #[test]

@@ -32,6 +32,37 @@ pub struct WebStatusConfig {
     /// Cross-origin access.
     #[serde(default)]
     pub cors: CorsConfig,
+    /// Whose operator this service speaks for.
+    #[serde(default)]
+    pub operator: OperatorConfig,
+}
+
+/// `[operator]`: the operator key this service signs commands with
+/// ([`protocol::operator`]); a station takes an acknowledge or a start only when it is signed
+/// with its own site's key.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OperatorConfig {
+    /// The key file (created if missing); by default
+    /// [`protocol::operator::default_key_path`], the stations' default too.
+    #[serde(default)]
+    pub key_file: Option<PathBuf>,
+    /// The origin name the signed commands carry (recorded by the station).
+    #[serde(default = "default_origin")]
+    pub origin: String,
+}
+
+fn default_origin() -> String {
+    "web-status".into()
+}
+
+impl Default for OperatorConfig {
+    fn default() -> Self {
+        Self {
+            key_file: None,
+            origin: default_origin(),
+        }
+    }
 }
 
 /// The environment variable that carries the bearer token (it wins over `auth.token_file`).
@@ -171,6 +202,7 @@ impl Default for WebStatusConfig {
             auth: AuthConfig::default(),
             limits: LimitsConfig::default(),
             cors: CorsConfig::default(),
+            operator: OperatorConfig::default(),
         }
     }
 }

@@ -13,7 +13,7 @@
 //! | `GET /api/recordings/{id}/download` | the MCAP file, streamed chunk by chunk (token) |
 //! | `GET /api/recordings/{id}/csv` | the state channel as CSV (token) |
 //! | `GET /api/recordings/{id}/summary` | figures over the recording; `…/summary.svg` plots it |
-//! | `POST /api/stations/{id}/estop`, `…/acknowledge` | operator commands to a station (token) |
+//! | `POST /api/stations/{id}/estop`, `…/acknowledge`, `…/start` | operator commands to a station (token) |
 //! | `GET /api/openapi.json` | the OpenAPI 3.1 document of these routes, derived from the served types |
 //!
 //! Handlers hold the registry's lock only to copy a snapshot out; formatting happens after.
@@ -148,6 +148,8 @@ pub struct AppState {
     /// grew the service to 10 GB.
     exports: Arc<tokio::sync::Semaphore>,
     command_seq: Arc<AtomicU32>,
+    /// The operator key commands are signed with, and the origin they name.
+    operator: Option<Arc<(protocol::operator::OperatorKey, String)>>,
 }
 
 impl AppState {
@@ -165,7 +167,16 @@ impl AppState {
             export_bytes: 64 << 20,
             exports: Arc::new(tokio::sync::Semaphore::new(1)),
             command_seq: Arc::new(AtomicU32::new(0)),
+            operator: None,
         }
+    }
+
+    /// The same, signing operator commands with `key` as `origin` ([`protocol::operator`]);
+    /// without it, commands go unsigned and stations take only their e-stops.
+    #[must_use]
+    pub fn with_operator(mut self, key: protocol::operator::OperatorKey, origin: String) -> Self {
+        self.operator = Some(Arc::new((key, origin)));
+        self
     }
 
     /// The same with the query timeout and the export bound.
@@ -589,7 +600,7 @@ async fn summary_svg(
 pub struct CommandSent {
     /// The station.
     pub station: String,
-    /// `estop` or `acknowledge`.
+    /// `estop`, `acknowledge` or `start`.
     pub command: String,
     /// The command's sequence number from this service.
     pub seq: u32,
@@ -608,13 +619,22 @@ async fn send_command(
         return Err(ApiError::NotFound(format!("no station {id}")));
     }
     let seq = s.command_seq.fetch_add(1, Ordering::Relaxed);
-    let frame = Frame::encode(1, &Message::Control(ControlMessage { seq, command }))
-        .map_err(|e| ApiError::BadGateway(format!("encoding the command: {e}")))?;
     let key = id
         .key(protocol::keyexpr::Stream::Command)
         .ok_or_else(|| ApiError::BadRequest(format!("station id {id}")))?;
+    let message = ControlMessage { seq, command };
+    let payload = match &s.operator {
+        Some(op) => {
+            op.0.sign(&key, &message, &op.1, protocol::operator::unix_now_ns())
+                .map_err(|e| ApiError::BadGateway(format!("signing the command: {e}")))?
+        }
+        None => Frame::encode(1, &Message::Control(message))
+            .map_err(|e| ApiError::BadGateway(format!("encoding the command: {e}")))?
+            .as_slice()
+            .to_vec(),
+    };
     s.session()?
-        .put(key, frame.as_slice().to_vec())
+        .put(key, payload)
         .congestion_control(zenoh::qos::CongestionControl::Block)
         .priority(zenoh::qos::Priority::InteractiveHigh)
         .await
@@ -630,7 +650,8 @@ async fn send_command(
     ))
 }
 
-/// Emergency stop: the station latches SafeHold until acknowledged. Watch its status.
+/// Emergency stop: the station latches a fault (and its peer with it) until acknowledged.
+/// Watch its status.
 #[utoipa::path(post, path = "/api/stations/{id}/estop", params(StationPath),
     security(("bearer" = [])),
     responses(
@@ -648,7 +669,7 @@ async fn estop(
     send_command(&s, &id, ControlCommand::EStop, "estop").await
 }
 
-/// Acknowledges a latched fault or e-stop: the station may re-align and engage.
+/// Acknowledges a latched fault or e-stop: the station goes idle; `…/start` engages it.
 #[utoipa::path(post, path = "/api/stations/{id}/acknowledge", params(StationPath),
     security(("bearer" = [])),
     responses(
@@ -666,6 +687,25 @@ async fn acknowledge(
     send_command(&s, &id, ControlCommand::AcknowledgeFault, "acknowledge").await
 }
 
+/// Starts an idle station (after an acknowledge, engaging needs this): it aligns with its peer
+/// and engages once both report no fault. Only this site's operator may start a station.
+#[utoipa::path(post, path = "/api/stations/{id}/start", params(StationPath),
+    security(("bearer" = [])),
+    responses(
+        (status = 202, body = CommandSent, description = "sent over Zenoh (reliable)"),
+        (status = 400, body = ErrorBody, description = "malformed id"),
+        (status = 401, body = ErrorBody, description = "no or wrong bearer token"),
+        (status = 404, body = ErrorBody, description = "no such station"),
+        (status = 413, body = ErrorBody, description = "body too large"),
+        (status = 429, body = ErrorBody, description = "rate limited"),
+    ))]
+async fn start(
+    State(s): State<AppState>,
+    Path(StationPath { id }): Path<StationPath>,
+) -> Result<(StatusCode, Json<CommandSent>), ApiError> {
+    send_command(&s, &id, ControlCommand::Start, "start").await
+}
+
 /// The service's API description.
 #[derive(OpenApi)]
 #[openapi(
@@ -675,7 +715,7 @@ async fn acknowledge(
     ),
     paths(
         healthz, readyz, metrics, stations, station, trials, recordings, recording, download,
-        csv, summary, summary_svg, estop, acknowledge, openapi
+        csv, summary, summary_svg, estop, acknowledge, start, openapi
     ),
     components(schemas(
         StationView, TrialView, ErrorBody, Health, Ready, RecordingView, RecordingInfo,
@@ -795,6 +835,7 @@ pub fn router(state: AppState, body_bytes: usize, cors_origins: &[String]) -> Ro
         .route("/api/recordings/{id}/csv", get(csv))
         .route("/api/stations/{id}/estop", post(estop))
         .route("/api/stations/{id}/acknowledge", post(acknowledge))
+        .route("/api/stations/{id}/start", post(start))
         .route_layer(with(state.clone(), guard_protected));
     let mut app = probes
         .merge(status)
@@ -956,6 +997,7 @@ mod tests {
             "/api/recordings/{id}/summary.svg",
             "/api/stations/{id}/estop",
             "/api/stations/{id}/acknowledge",
+            "/api/stations/{id}/start",
             "/api/openapi.json",
         ] {
             assert!(paths.contains_key(route), "{route} not documented");
@@ -1009,15 +1051,17 @@ mod tests {
         let state = state_with(100.0);
         let app = app(state);
         let id = "t1.slave";
-        // No token, a wrong one: 401 with a Bearer challenge.
-        for token in [None, Some("wrong-token-0123456789")] {
-            let r = send(
-                &app,
-                post(&format!("/api/stations/{id}/estop"), token, vec![]),
-            )
-            .await;
-            assert_eq!(r.status(), StatusCode::UNAUTHORIZED, "{token:?}");
-            assert_eq!(r.headers()[header::WWW_AUTHENTICATE], "Bearer");
+        // No token, a wrong one: 401 with a Bearer challenge, on every command route.
+        for command in ["estop", "acknowledge", "start"] {
+            for token in [None, Some("wrong-token-0123456789")] {
+                let r = send(
+                    &app,
+                    post(&format!("/api/stations/{id}/{command}"), token, vec![]),
+                )
+                .await;
+                assert_eq!(r.status(), StatusCode::UNAUTHORIZED, "{command} {token:?}");
+                assert_eq!(r.headers()[header::WWW_AUTHENTICATE], "Bearer");
+            }
         }
         let r = send(
             &app,

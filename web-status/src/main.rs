@@ -92,10 +92,18 @@ async fn serve() -> Result<()> {
         config.limits.status_per_s,
         config.limits.heavy_per_s,
     );
+    let key_path = config
+        .operator
+        .key_file
+        .clone()
+        .unwrap_or_else(protocol::operator::default_key_path);
+    let operator = protocol::operator::OperatorKey::read_or_create(&key_path)
+        .context("web-status operator key ([operator] key_file)")?;
     let state = AppState::new(
         Registry::new(Duration::from_secs_f64(config.stale_after_s)),
         security,
     )
+    .with_operator(operator, config.operator.origin.clone())
     .with_limits(
         Duration::from_secs_f64(config.limits.query_timeout_s),
         config.limits.export_bytes,
