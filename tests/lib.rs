@@ -121,6 +121,13 @@ fn endpoints(listen: &str, connect: Option<&str>) -> String {
     format!("listen = [{listen:?}]\n{connect}")
 }
 
+/// The operator key file of the site(s) whose configs are in `dir`: both stations of a pair
+/// and the web-status watching them share it (one operator for both sites, as on loopback).
+#[must_use]
+pub fn operator_key(dir: &std::path::Path) -> std::path::PathBuf {
+    dir.join("operator.key")
+}
+
 /// A station's `--config` file in `dir` with `zenoh` as the body of its `[zenoh]` section
 /// (TOML, subsections after the keys), recording into `dir/<name>-recordings`.
 ///
@@ -133,8 +140,9 @@ pub fn station_config_with(dir: &std::path::Path, name: &str, zenoh: &str) -> st
     std::fs::write(
         &path,
         format!(
-            "[recording]\ndir = {:?}\n\n[zenoh]\n{zenoh}",
-            recordings.display().to_string()
+            "[recording]\ndir = {:?}\n\n[operator]\nkey_file = {:?}\n\n[zenoh]\n{zenoh}",
+            recordings.display().to_string(),
+            operator_key(dir).display().to_string()
         ),
     )
     .expect("write config");

@@ -1211,11 +1211,20 @@ where
         trace: Vec::with_capacity(MAX_TRACE_POINTS),
         failed: None,
     };
+    let monitor_fifo = options.realtime.monitor_fifo_priority;
     let monitor_thread = {
         let shared = shared.clone();
         std::thread::Builder::new()
             .name(format!("{}-monitor", role_name(role)))
-            .spawn(move || monitor_loop(monitor, rec_rx, &commands_rx, &status_tx, &shared))
+            .spawn(move || {
+                if monitor_fifo > 0
+                    && let Err(why) = crate::rt::set_current_thread_fifo(monitor_fifo)
+                {
+                    tracing::warn!(station = role_name(role), why = %why,
+                        "monitor thread: real-time setting not applied");
+                }
+                monitor_loop(monitor, rec_rx, &commands_rx, &status_tx, &shared)
+            })
             .map_err(|e| LiveError::Thread(format!("starting the monitor thread: {e}")))?
     };
 
@@ -1620,6 +1629,9 @@ mod tests {
         Unsigned(ControlCommand),
         /// On the operator channel, signed with the site's key as `test-console`.
         Signed(ControlCommand),
+        /// A copy of the next sample that arrives, its sequence number a million ahead, before
+        /// it.
+        ForgedJump,
     }
 
     /// A link that injects commands after some polls of the control channel (about one per
@@ -1631,6 +1643,8 @@ mod tests {
         key: protocol::operator::OperatorKey,
         station_key: String,
         operator_queue: Vec<Frame>,
+        forge_next: bool,
+        held_sample: Option<Frame>,
     }
 
     impl<L> CommandsAfter<L> {
@@ -1647,6 +1661,8 @@ mod tests {
                 key: protocol::operator::OperatorKey::read_or_create(key_file).unwrap(),
                 station_key: format!("telehaptic/memory/{}/command", role_name(role)),
                 operator_queue: Vec::new(),
+                forge_next: false,
+                held_sample: None,
             }
         }
     }
@@ -1656,7 +1672,21 @@ mod tests {
             self.inner.send_sample(frame)
         }
         fn try_recv_sample(&mut self) -> Result<Option<Frame>, protocol::LinkError> {
-            self.inner.try_recv_sample()
+            if let Some(real) = self.held_sample.take() {
+                return Ok(Some(real));
+            }
+            let frame = self.inner.try_recv_sample()?;
+            if let Some(real) = &frame
+                && self.forge_next
+                && let Ok((_, Message::Sample(mut forged))) =
+                    protocol::decode(real.as_slice(), &Expect::ANY)
+            {
+                self.forge_next = false;
+                forged.seq = forged.seq.wrapping_add(1_000_000);
+                self.held_sample = frame;
+                return Ok(Some(Frame::encode(1, &Message::Sample(forged)).unwrap()));
+            }
+            Ok(frame)
         }
         fn send_control(&mut self, frame: &Frame) -> Result<(), protocol::LinkError> {
             self.inner.send_control(frame)
@@ -1667,6 +1697,7 @@ mod tests {
                 let (_, inject) = self.commands.remove(i);
                 let m = |command| ControlMessage { seq: 0, command };
                 match inject {
+                    Inject::ForgedJump => self.forge_next = true,
                     Inject::Peer(c) => {
                         return Ok(Some(Frame::encode(1, &Message::Control(m(c))).unwrap()));
                     }
@@ -1705,6 +1736,33 @@ mod tests {
                 )
             })
             .collect()
+    }
+
+    #[test]
+    fn a_forged_sequence_jump_is_refused_and_the_trial_goes_on_with_the_real_peer() {
+        let (a, b) = MemoryLink::pair(4096);
+        let dir = tempfile::tempdir().unwrap();
+        let key = dir.path().join("operator.key");
+        let slave_link =
+            CommandsAfter::new(b, Role::Slave, &key, vec![(8_000, Inject::ForgedJump)]);
+        let (m, s) = run_pair(
+            a,
+            slave_link,
+            options(Role::Master, 7, 2.0, None),
+            options(Role::Slave, 7, 2.0, Some(dir.path().join("s.mcap"))),
+        );
+        m.unwrap();
+        assert_eq!(s.frames_rejected, 1, "the forged sample refused: {s:?}");
+        assert_eq!(
+            s.samples_lost, 0,
+            "and not counted as a million lost: {s:?}"
+        );
+        let r = recording::read::read_recording(s.recording.as_ref().unwrap()).unwrap();
+        let t = transitions_of(&r);
+        assert_eq!(t.len(), 2, "aligning, engaged, and nothing after: {t:?}");
+        // It came in the middle of the trial, engaged.
+        let engaged = r.periods.iter().filter(|p| p["state"] == "engaged").count();
+        assert!(engaged > 15_000, "{engaged} engaged periods");
     }
 
     #[test]

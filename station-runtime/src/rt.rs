@@ -81,6 +81,12 @@ pub struct RealtimeConfig {
     /// for tens of milliseconds and tripped the peer's watchdog.
     #[serde(default = "default_io_fifo_priority")]
     pub io_fifo_priority: u8,
+    /// `SCHED_FIFO` priority of the monitor thread, which records, logs and builds the status
+    /// (default 20, below the link's; 0: ordinary scheduling). A recorder that falls behind
+    /// holds periods in its ring that a `kill -9` loses: at ordinary priority, with both
+    /// stations impairing in-process on 2 cores, it lost 0.3–5.3 s.
+    #[serde(default = "default_monitor_fifo_priority")]
+    pub monitor_fifo_priority: u8,
 }
 
 fn default_rate_hz() -> f64 {
@@ -95,6 +101,10 @@ fn default_io_fifo_priority() -> u8 {
     40
 }
 
+fn default_monitor_fifo_priority() -> u8 {
+    20
+}
+
 impl Default for RealtimeConfig {
     fn default() -> Self {
         Self {
@@ -104,6 +114,7 @@ impl Default for RealtimeConfig {
             fifo_priority: default_fifo_priority(),
             lock_memory: false,
             io_fifo_priority: default_io_fifo_priority(),
+            monitor_fifo_priority: default_monitor_fifo_priority(),
         }
     }
 }

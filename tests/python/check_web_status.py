@@ -7,8 +7,9 @@ fetches every endpoint, parses /metrics with the Prometheus text parser of the o
 `prometheus_client` package, lists the recordings, downloads RECORDING_ID (MCAP) into
 DOWNLOAD_TO with the bearer TOKEN and exports it as CSV, fetches its summary and plot, checks
 what must be refused (401 without the token, 400 for `../`, 413 for a 1 MB body), then sends
-the slave an e-stop, waits to see it latched, acknowledges it and waits for the slave to
-engage again. Prints one JSON document of what it saw for the Rust test to assert on. Exits
+the slave an e-stop, waits to see it latched at the slave and, as a peer e-stop, at the
+master, acknowledges both (they stay idle), starts both and waits for the slave to engage
+again. Prints one JSON document of what it saw for the Rust test to assert on. Exits
 non-zero if the service never became ready.
 """
 
@@ -138,16 +139,26 @@ def main():
         "megabyte_body": oversized_post(base, f"/api/stations/{slave}/estop", token, 1 << 20),
     }
 
-    # E-stop the slave, see it latch, acknowledge, see it engage again.
+    # E-stop the slave, see it latch there and at the master, acknowledge both (idle), start
+    # both, see the slave engage again.
+    master = ids[0]
     code, _, body = request(base, f"/api/stations/{slave}/estop", token, "POST", b"")
     sent = time.monotonic()
     latched, status = wait_for(base, slave, lambda s: s.get("fault") == "e_stop", 5)
-    out["estop"] = {"code": code, "latched": latched, "seconds": time.monotonic() - sent,
-                    "state": (status or {}).get("state")}
-    code, _, body = request(base, f"/api/stations/{slave}/acknowledge", token, "POST", b"")
+    peer_latched, _ = wait_for(base, master, lambda s: s.get("fault") == "peer_e_stop", 5)
+    out["estop"] = {"code": code, "latched": latched, "peer_latched": peer_latched,
+                    "seconds": time.monotonic() - sent, "state": (status or {}).get("state")}
+    codes = [request(base, f"/api/stations/{sid}/acknowledge", token, "POST", b"")[0]
+             for sid in (slave, master)]
+    idle, _ = wait_for(base, slave, lambda s: s.get("state") == "idle", 5)
+    time.sleep(1.0)
+    _, still = wait_for(base, slave, lambda s: True, 2)
+    codes += [request(base, f"/api/stations/{sid}/start", token, "POST", b"")[0]
+              for sid in (slave, master)]
     sent = time.monotonic()
     engaged, status = wait_for(base, slave, lambda s: s.get("state") == "engaged" and not s.get("fault"), 8)
-    out["acknowledge"] = {"code": code, "engaged": engaged, "seconds": time.monotonic() - sent,
+    out["acknowledge"] = {"codes": codes, "idle": idle, "idle_after_1s": (still or {}).get("state"),
+                          "engaged": engaged, "seconds": time.monotonic() - sent,
                           "state": (status or {}).get("state"), "fault": (status or {}).get("fault")}
     out["seconds_since_ready"] = time.monotonic() - ready_at
     print(json.dumps(out))

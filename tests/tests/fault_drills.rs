@@ -303,7 +303,11 @@ impl Drill {
         std::fs::write(
             &web_cfg,
             format!(
-                "listen = {WEB_ADDR:?}\nstale_after_s = 1.0\n[limits]\nquery_timeout_s = 10.0\n[zenoh]\n{}",
+                "listen = {WEB_ADDR:?}\nstale_after_s = 1.0\n[limits]\nquery_timeout_s = 10.0\n\
+                 [operator]\nkey_file = {:?}\n[zenoh]\n{}",
+                telehaptic_tests::operator_key(&pair.dir)
+                    .display()
+                    .to_string(),
                 tls_section(&certs, "web-status", None, &web_connect)
             ),
         )

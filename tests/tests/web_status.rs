@@ -54,8 +54,10 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
             // trial's 64 MiB took longer than schemathesis's 10 s timeout. Queries wait up to
             // 10 s: in CI a recording chunk took longer than the default 2 s from a station
             // sharing the cores under ordinary scheduling (see the pair above).
-            "listen = \"127.0.0.1:{http_port}\"\n[zenoh]\nconnect = [{:?}, {:?}]\n[limits]\nexport_bytes = 16777216\nquery_timeout_s = 10.0\n",
-            pair.slave_endpoint, pair.master_endpoint
+            "listen = \"127.0.0.1:{http_port}\"\n[zenoh]\nconnect = [{:?}, {:?}]\n[limits]\nexport_bytes = 16777216\nquery_timeout_s = 10.0\n[operator]\nkey_file = {:?}\n",
+            pair.slave_endpoint,
+            pair.master_endpoint,
+            telehaptic_tests::operator_key(&pair.dir).display().to_string()
         ),
     )
     .unwrap();
@@ -299,10 +301,23 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
     ] {
         assert_eq!(refused[what].as_u64(), Some(code), "{what}: {refused}");
     }
-    // The e-stop latched at the slave and its acknowledgement let it engage again.
+    // The e-stop latched at the slave and, as its peer's, at the master; acknowledged, both
+    // stayed idle until started, then engaged again.
     assert_eq!(v["estop"]["code"], 202, "{}", v["estop"]);
     assert_eq!(v["estop"]["latched"], true, "{}", v["estop"]);
-    assert_eq!(v["acknowledge"]["engaged"], true, "{}", v["acknowledge"]);
+    assert_eq!(v["estop"]["peer_latched"], true, "{}", v["estop"]);
+    let ack = &v["acknowledge"];
+    assert_eq!(
+        ack["codes"],
+        serde_json::json!([202, 202, 202, 202]),
+        "{ack}"
+    );
+    assert_eq!(ack["idle"], true, "{ack}");
+    assert_eq!(
+        ack["idle_after_1s"], "idle",
+        "acknowledged, not started: {ack}"
+    );
+    assert_eq!(ack["engaged"], true, "{ack}");
     // The browser saw the slave engaged and its plots redrawn as events arrived.
     let b: serde_json::Value = serde_json::from_str(&seen).unwrap();
     assert_eq!(b["engaged"], true, "{b}");

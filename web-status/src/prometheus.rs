@@ -161,7 +161,7 @@ const STATION_FAMILIES: &[(&str, &str, &str, StationValue)] = &[
     (
         "telehaptic_link_samples_lost_total",
         "counter",
-        "Remote samples never seen (sequence gaps).",
+        "Remote samples lost: expected from the highest sequence number minus received (RFC 3550; late ones are received).",
         |s| s.status.as_ref().map(|st| st.link.samples_lost as f64),
     ),
     (
@@ -169,6 +169,12 @@ const STATION_FAMILIES: &[(&str, &str, &str, StationValue)] = &[
         "counter",
         "Frames refused: undecodable or oversized, on any of the station's keys.",
         |s| s.status.as_ref().map(|st| st.link.frames_rejected as f64),
+    ),
+    (
+        "telehaptic_link_commands_refused_total",
+        "counter",
+        "Commands refused: a peer's acknowledge or start, or an operator command without valid proof of the operator's identity.",
+        |s| s.status.as_ref().map(|st| st.link.commands_refused as f64),
     ),
     (
         "telehaptic_tracking_position_rms_error_meters",

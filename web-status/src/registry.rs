@@ -151,6 +151,8 @@ pub struct LiveStation {
     pub samples_lost: Option<u64>,
     /// Frames the station refused (garbage, oversized, another pair's).
     pub frames_rejected: Option<u64>,
+    /// Commands the station refused (a peer's acknowledge, an unsigned start).
+    pub commands_refused: Option<u64>,
     /// The recent trace, oldest first.
     pub trace: Vec<TracePoint>,
 }
@@ -335,6 +337,7 @@ impl Registry {
                     rtt_us: s.and_then(|s| s.link.rtt_us),
                     samples_lost: s.map(|s| s.link.samples_lost),
                     frames_rejected: s.map(|s| s.link.frames_rejected),
+                    commands_refused: s.map(|s| s.link.commands_refused),
                     trace: e.trace.iter().copied().collect(),
                 }
             })
