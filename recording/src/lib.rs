@@ -27,8 +27,9 @@ pub enum RecordingError {
     /// A file operation failed.
     #[error("{0}: {1}")]
     Io(PathBuf, #[source] std::io::Error),
-    /// The MCAP writer or reader failed.
-    #[error("{0}: MCAP: {1}")]
+    /// The MCAP writer or reader failed (the message names the I/O error under it, such as
+    /// "No space left on device").
+    #[error("{}: MCAP: {}{}", .0.display(), .1, io_cause(.1))]
     Mcap(PathBuf, #[source] mcap::McapError),
     /// A message could not be encoded.
     #[error("encoding a message: {0}")]
@@ -36,6 +37,14 @@ pub enum RecordingError {
     /// The file is not a readable recording.
     #[error("{0}: {1}")]
     Malformed(PathBuf, String),
+}
+
+/// `: <the I/O error>` under an MCAP error, which its own message leaves out.
+fn io_cause(e: &mcap::McapError) -> String {
+    match e {
+        mcap::McapError::Io(io) => format!(": {io}"),
+        _ => String::new(),
+    }
 }
 
 #[cfg(test)]
@@ -51,6 +60,32 @@ mod tests {
             "trial".to_owned(),
             BTreeMap::from([("scenario".to_owned(), "instrument = \"forceps\"".to_owned())]),
         )])
+    }
+
+    #[test]
+    fn a_recording_never_truncates_a_file_or_follows_a_symlink() {
+        let dir = tempfile::tempdir().unwrap();
+        let existing = dir.path().join("kept.mcap");
+        std::fs::write(&existing, b"an earlier trial").unwrap();
+        let err = RecordingWriter::create(&existing, &metadata()).unwrap_err();
+        assert!(err.to_string().contains("exists"), "{err}");
+        assert_eq!(std::fs::read(&existing).unwrap(), b"an earlier trial");
+        // A symlink planted at the name, pointing at a file that exists or at none.
+        let target = dir.path().join("victim");
+        std::fs::write(&target, b"precious").unwrap();
+        for (name, to) in [
+            ("a.mcap", target.clone()),
+            ("b.mcap", dir.path().join("nowhere")),
+        ] {
+            let link = dir.path().join(name);
+            std::os::unix::fs::symlink(&to, &link).unwrap();
+            assert!(
+                RecordingWriter::create(&link, &metadata()).is_err(),
+                "{name}"
+            );
+        }
+        assert_eq!(std::fs::read(&target).unwrap(), b"precious");
+        assert!(!dir.path().join("nowhere").exists());
     }
 
     #[test]

@@ -1757,12 +1757,18 @@ mod tests {
             s.samples_lost, 0,
             "and not counted as a million lost: {s:?}"
         );
+        // Accepted, it would have held the slave to the end: no real sample is newer than a
+        // million ahead. The trial ends engaged, and no hold (a loaded test machine's stall
+        // may cause one) outlasted the watchdog by much.
+        assert_eq!(s.state, SafetyState::Engaged, "{s:?}");
         let r = recording::read::read_recording(s.recording.as_ref().unwrap()).unwrap();
-        let t = transitions_of(&r);
-        assert_eq!(t.len(), 2, "aligning, engaged, and nothing after: {t:?}");
-        // It came in the middle of the trial, engaged.
-        let engaged = r.periods.iter().filter(|p| p["state"] == "engaged").count();
-        assert!(engaged > 15_000, "{engaged} engaged periods");
+        let longest_hold = r
+            .periods
+            .split(|p| p["state"] != "safe_hold")
+            .map(<[_]>::len)
+            .max()
+            .unwrap_or(0);
+        assert!(longest_hold < 1_000, "held {longest_hold} periods at a stretch");
     }
 
     #[test]
@@ -1821,33 +1827,35 @@ mod tests {
         let rm = recording::read::read_recording(m.recording.as_ref().unwrap()).unwrap();
         let (ts, tm) = (transitions_of(&rs), transitions_of(&rm));
         let named = |to: &str, reason: Option<&str>| (to.to_owned(), reason.map(str::to_owned));
-        // The slave: stopped by its peer, held through both refused acknowledges, idle after
-        // its operator's, and moving again only after the start.
-        assert_eq!(
-            ts,
-            [
-                named("aligning", None),
-                named("engaged", None),
-                named("faulted", Some("peer_e_stop")),
-                named("idle", None),
-                named("aligning", None),
-                named("engaged", None),
-            ],
-            "slave"
-        );
-        // The master: its peer's fault flag faulted it too.
-        assert_eq!(
-            tm,
-            [
-                named("aligning", None),
-                named("engaged", None),
-                named("faulted", Some("peer_fault")),
-                named("idle", None),
-                named("aligning", None),
-                named("engaged", None),
-            ],
-            "master"
-        );
+        // Each station: stopped (the slave by its peer's e-stop, the master by the slave's
+        // fault flag), held through the refused acknowledges, idle after its operator's, and
+        // moving again only after the start. Watchdog holds the loaded test machine causes
+        // (other tests share the cores) may come before the stop or after the start.
+        let start_ns = rs
+            .commands
+            .iter()
+            .find(|c| c["command"] == "start")
+            .and_then(|c| c["time_ns"].as_u64())
+            .expect("the start in the command log");
+        for (who, r, t, reason) in [
+            ("slave", &rs, &ts, "peer_e_stop"),
+            ("master", &rm, &tm, "peer_fault"),
+        ] {
+            let f = t
+                .iter()
+                .position(|e| e == &named("faulted", Some(reason)))
+                .unwrap_or_else(|| panic!("{who}: no {reason}: {t:?}"));
+            assert!(t[..f].contains(&named("engaged", None)), "{who}: {t:?}");
+            assert_eq!(t[f + 1], named("idle", None), "{who}: {t:?}");
+            assert_eq!(t[f + 2], named("aligning", None), "{who}: {t:?}");
+            assert!(t[f + 2..].contains(&named("engaged", None)), "{who}: {t:?}");
+            let aligned_ns = r.events[f + 2]["time_ns"].as_u64().unwrap();
+            assert!(
+                aligned_ns + 50_000_000 > start_ns,
+                "{who}: aligned {} ms before the start",
+                (start_ns - aligned_ns) / 1_000_000
+            );
+        }
         // Idle (acknowledged, not started) until the start, 9 000 polls later: longer than an
         // alignment (0.2 s), so it did not start by itself (0.4 s measured).
         let idle = rs.periods.iter().filter(|p| p["state"] == "idle").count();

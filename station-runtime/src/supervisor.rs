@@ -545,7 +545,10 @@ impl Supervisor {
         let stale = match (arrived, young) {
             (true, true) => None,
             (false, _) => Some(FaultReason::WatchdogExpired),
-            (true, false) => Some(FaultReason::StaleData),
+            (true, false) if i.data_age_s.is_some() => Some(FaultReason::StaleData),
+            // Arriving, but of unknown age: a new peer that has not echoed yet. A hold keeps
+            // its reason (a rejoin is not a stale-data event).
+            (true, false) => Some(self.reason.unwrap_or(FaultReason::WatchdogExpired)),
         };
         match (self.state, stale) {
             (SafetyState::Idle, None) if self.start_requested && i.peer_fault.is_none() => {

@@ -8,7 +8,9 @@
 //!   on, the master reaching it across the relay);
 //! - (b) the slave is killed with SIGKILL and started again;
 //! - (c) the link is black-holed for 500 ms;
-//! - (d) the delay goes from 10 to 150 ms;
+//! - (d) the delay goes from 10 ms to 2 s each way for 4 s, then back to 10 ms: the pair
+//!   holds on the watchdog, stays held on the data's age while 2 s old samples arrive, and
+//!   resumes at 10 ms;
 //! - (e) garbage and oversized frames reach the stations' endpoints, as raw bytes and as
 //!   Zenoh publications on the trial's keys.
 //!
@@ -703,16 +705,71 @@ fn drill_c_a_500_ms_black_hole_holds_both_and_the_trial_resumes() {
     );
 }
 
+/// How soon after the step is asked for a station must hold (s). `holds` checks the exact
+/// bound, the watchdog after the last arrival; this one also covers the 10 ms still in flight
+/// and `telehaptic-relay ctl` starting and reaching the relay (42 ms measured in all).
+const STEP_HOLD_BOUND_S: f64 = 0.1;
+
 #[test]
-fn drill_d_the_delay_going_from_10_to_150_ms_holds_then_resumes() {
-    network_drill(
-        "d-delay-150ms",
-        Topology::Peers,
-        "delay 10 → 150 ms each way",
-        |d| {
-            assert!(d.net.ctl(&["set", "delay=150ms"]).starts_with("ok"));
-        },
-        0.14 - HOLD_SLACK_S,
+fn drill_d_a_delay_stepped_from_10_ms_to_2_s_holds_while_it_lasts_and_resumes_at_10_ms() {
+    let Some(drill) = Drill::start("d-delay-2s", Topology::Peers) else {
+        return;
+    };
+    let fault_ns = monotonic_ns();
+    assert!(drill.net.ctl(&["set", "delay=2000ms"]).starts_with("ok"));
+    // Long enough for the 2 s old samples to arrive for 2 s: the age bound, not the watchdog,
+    // holds the pair then.
+    std::thread::sleep(Duration::from_secs(4));
+    let back_ns = monotonic_ns();
+    assert!(drill.net.ctl(&["set", "delay=10ms"]).starts_with("ok"));
+    drill.wait_for_recovery(fault_ns);
+    let done = drill.finish(2.0);
+    let (m, s) = (&done.master_recordings[0].1, &done.slave_recordings[0].1);
+    let held_m = Finished::check_complete("master", &done.master, m);
+    let held_s = Finished::check_complete("slave", &done.slave, s);
+    for (who, r, held) in [("slave", s, &held_s), ("master", m, &held_m)] {
+        let hold = Finished::fault_hold(who, r, held, fault_ns);
+        let entered_s = (hold.start_ns as f64 - fault_ns as f64) * 1e-9;
+        let ended_ns = hold.start_ns + (hold.duration_s * 1e9) as u64;
+        let stale = r.periods[hold.first..hold.first + hold.periods]
+            .iter()
+            .filter(|p| p["reason"] == "stale_data")
+            .count();
+        eprintln!(
+            "d-delay-2s: the {who} held {:.1} ms after the step, for {:.2} s ({:.2} s as stale \
+             data), until {:.2} s after the delay fell back",
+            entered_s * 1e3,
+            hold.duration_s,
+            stale as f64 * 1e-4,
+            (ended_ns as f64 - back_ns as f64) * 1e-9
+        );
+        assert!(
+            entered_s <= STEP_HOLD_BOUND_S,
+            "{who}: held {:.1} ms after the step (bound {:.1} ms)",
+            entered_s * 1e3,
+            STEP_HOLD_BOUND_S * 1e3
+        );
+        assert!(
+            ended_ns >= back_ns,
+            "{who}: held all the while the delay was 2 s (the hold ended {:.2} s before it fell)",
+            (back_ns - ended_ns) as f64 * 1e-9
+        );
+        // 2 s old samples arrived for about 2 s of it: held on their age.
+        assert!(stale >= 10_000, "{who}: {stale} periods held as stale data");
+    }
+    let hold_s = Finished::fault_hold("slave", s, &held_s, fault_ns);
+    let web = done.check_web_status(fault_ns);
+    let recovered_s = (Finished::engaged_again_ns(s, &hold_s) - fault_ns) as f64 * 1e-9;
+    done.report(
+        "delay 10 ms → 2 s each way for 4 s → 10 ms",
+        hold_s.duration_s * 1e3,
+        recovered_s,
+        web,
+        &format!(
+            "held {:.1} ms after the step; master's RTT at the end {:.1} ms",
+            (hold_s.start_ns as f64 - fault_ns as f64) / 1e6,
+            last_rtt_ms(m)
+        ),
     );
 }
 

@@ -149,10 +149,6 @@ fn a_slave_refuses_a_master_running_another_law_and_both_say_why() {
 }
 
 #[test]
-#[ignore = "fails on the 2-core VM: with both stations impairing in-process (`--impair`) the \
-            recorder falls behind the loop, so a kill loses seconds (0.3-5.3 s over 4 runs, \
-            limit 0.15 s); through the relay instead, fault drill (b) loses 12-40 ms; run with \
-            `--ignored`"]
 fn a_killed_master_leaves_a_readable_recording_and_a_restarted_one_rejoins_without_a_jump() {
     let _serial = serial();
     let pair = StationPair::new("live-rejoin");
@@ -335,6 +331,31 @@ fn live_trial(
         station_runtime::metrics::from_recordings(&rm, &rs, scaling.alpha, scaling.beta, 1.0)
             .unwrap();
     (m, s, live, trial)
+}
+
+#[test]
+fn a_pair_at_fifty_ms_jitter_and_one_percent_loss_reports_one_percent_lost() {
+    let _serial = serial();
+    let pair = StationPair::new("live-loss");
+    // forceps-soft.toml: 50 ms ± 5 ms and 1 % loss injected on each receiving side. The jitter
+    // reorders packets all the time; counted as RTP does, a late sample is received, not lost.
+    let (m, s, _, _) = live_trial(&pair, &forceps_soft(), 6, &[]);
+    for (name, v) in [("master", &m), ("slave", &s)] {
+        let lost = v["samples_lost"].as_f64().unwrap();
+        let received = v["samples_received"].as_f64().unwrap();
+        let fraction = lost / (lost + received);
+        eprintln!(
+            "{name}: {lost} lost of {} expected ({:.3} %)",
+            lost + received,
+            fraction * 100.0
+        );
+        assert!(received > 40_000.0, "{name}: {v}");
+        assert!(
+            (fraction - 0.01).abs() <= 0.005,
+            "{name}: {:.3} % lost, 1 % injected: {v}",
+            fraction * 100.0
+        );
+    }
 }
 
 #[test]

@@ -434,3 +434,118 @@ fn an_e_stopped_station_killed_and_restarted_comes_up_faulted() {
     let text = std::fs::read_to_string(&latch).unwrap();
     assert_eq!(text, "{\"latched\":null}");
 }
+
+/// Unmounts a test's tmpfs when the test ends.
+struct Mounted(std::path::PathBuf);
+
+impl Drop for Mounted {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg("-l").arg(&self.0).status();
+    }
+}
+
+#[test]
+fn a_recorder_that_runs_out_of_disk_holds_the_station_and_ends_the_trial() {
+    if let Some(why) = telehaptic_tests::netns_unavailable() {
+        eprintln!("skipped: mounting a tmpfs {why}");
+        return;
+    }
+    let _serial = serial();
+    let pair = StationPair::new("recorder-full");
+    // The slave records into 2 MB: under two seconds of a 10 kHz trial (1.2 MB/s).
+    let dir = pair.dir.join("slave-recordings");
+    std::fs::create_dir_all(&dir).unwrap();
+    let mounted = Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=2m", "tmpfs"])
+        .arg(&dir)
+        .status()
+        .expect("mount");
+    assert!(mounted.success(), "mount -t tmpfs: {mounted}");
+    let _mount = Mounted(dir);
+    let http_port = free_port();
+    let config = pair.dir.join("web-status.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "listen = \"127.0.0.1:{http_port}\"\n[zenoh]\nconnect = [{:?}, {:?}]\n[operator]\nkey_file = {:?}\n",
+            pair.slave_endpoint,
+            pair.master_endpoint,
+            operator_key(&pair.dir).display().to_string()
+        ),
+    )
+    .unwrap();
+    let slave = Running::spawn(&mut pair.slave(&["--seconds", "60"]));
+    wait_listening(&pair.slave_endpoint);
+    let master = Running::spawn(&mut pair.master(&["--seconds", "60"]));
+    wait_listening(&pair.master_endpoint);
+    let web = Running::spawn(
+        Command::new(workspace_binary("web-status", "web-status"))
+            .arg("--config")
+            .arg(&config)
+            .stderr(std::fs::File::create(pair.dir.join("web-status.log")).unwrap()),
+    );
+    let addr: std::net::SocketAddr = format!("127.0.0.1:{http_port}").parse().unwrap();
+    let get = |path: &str| -> Option<serde_json::Value> {
+        let (code, body) = telehaptic_tests::netem::http_get(addr, path).ok()?;
+        (code == 200)
+            .then(|| serde_json::from_str(&body).ok())
+            .flatten()
+    };
+    // web-status shows the slave holding for `recording_failed`, in status documents that keep
+    // coming while it holds.
+    let slave_id = format!("{}.slave", pair.trial);
+    let deadline = Instant::now() + Duration::from_secs(90);
+    let mut failed_statuses = std::collections::BTreeSet::new();
+    let mut shown = None;
+    while Instant::now() < deadline && failed_statuses.len() < 3 {
+        if let Some(v) = get(&format!("/api/stations/{slave_id}"))
+            && v["status"]["fault"] == "recording_failed"
+        {
+            failed_statuses.insert(v["status"]["time_ns"].as_u64().unwrap_or(0));
+            shown.get_or_insert(v);
+        }
+        std::thread::sleep(Duration::from_millis(30));
+    }
+    let shown = shown.expect("web-status never showed the slave's recording_failed");
+    eprintln!("web-status showed: {}", shown["status"]);
+    assert_eq!(shown["status"]["state"], "safe_hold", "{shown}");
+    assert!(
+        shown["status"]["recorder"]["error"].is_string(),
+        "the recorder's error: {shown}"
+    );
+    assert!(
+        failed_statuses.len() >= 3,
+        "status kept flowing while it held: {failed_statuses:?}"
+    );
+    // The slave ends the trial by itself, held, with the reason.
+    let s = summary("slave", &slave.wait());
+    eprintln!("slave summary: {s}");
+    assert_eq!(
+        (s["state"].as_str(), s["reason"].as_str()),
+        (Some("safe_hold"), Some("recording_failed")),
+        "{s}"
+    );
+    assert!(s["recording_error"].is_string(), "{s}");
+    assert!(
+        s["timing"]["periods"].as_u64().unwrap() < 200_000,
+        "ended early: {s}"
+    );
+    // The trial's outcome says why.
+    std::thread::sleep(Duration::from_millis(300));
+    let trials = get("/api/trials").expect("the trials");
+    let trial = trials
+        .as_array()
+        .and_then(|t| t.iter().find(|t| t["trial"] == pair.trial.as_str()))
+        .cloned()
+        .unwrap_or_default();
+    assert_eq!(trial["outcome"], "recording_failed", "{trials}");
+    let _ = master.interrupt_and_wait();
+    let _ = web.interrupt_and_wait();
+    // What was written before the disk filled is readable.
+    let r = newest_recording(&pair, "slave");
+    assert!(
+        r.periods.len() > 5_000,
+        "{} periods readable",
+        r.periods.len()
+    );
+}

@@ -200,8 +200,9 @@ pub struct TrialView {
     pub first_seen_unix_s: f64,
     /// When anything was last heard from it (Unix seconds).
     pub last_seen_unix_s: f64,
-    /// `running` while a station is alive and fresh; `faulted` if one latched a fault;
-    /// otherwise `ended`.
+    /// `faulted` if a station latched a fault; else `recording_failed` if a station's
+    /// recording failed (it held and ended the trial); else `running` while a station is alive
+    /// and fresh; otherwise `ended`.
     #[schema(value_type = String)]
     pub outcome: &'static str,
 }
@@ -367,9 +368,14 @@ impl Registry {
             t.first_seen_unix_s = t.first_seen_unix_s.min(unix_s(e.first_seen));
             t.last_seen_unix_s = t.last_seen_unix_s.max(unix_s(e.last_heard_wall));
             let faulted = e.status.as_ref().is_some_and(|s| s.state == "faulted");
-            t.outcome = match (t.outcome, faulted, v.alive && !v.stale) {
-                ("faulted", ..) | (_, true, _) => "faulted",
-                (_, _, true) | ("running", ..) => "running",
+            let unrecorded = e
+                .status
+                .as_ref()
+                .is_some_and(|s| s.fault.as_deref() == Some("recording_failed"));
+            t.outcome = match (t.outcome, faulted, unrecorded, v.alive && !v.stale) {
+                ("faulted", ..) | (_, true, ..) => "faulted",
+                ("recording_failed", ..) | (_, _, true, _) => "recording_failed",
+                (_, _, _, true) | ("running", ..) => "running",
                 _ => "ended",
             };
         }
@@ -433,6 +439,11 @@ mod tests {
         let later = t0 + Duration::from_secs(3);
         assert!(r.station(later, &m).unwrap().stale);
         assert_eq!(r.trials(later)[0].outcome, "ended");
+        // A station whose recording failed marks it, unless a fault does.
+        let mut held = status("t1", Role::Master, "safe_hold");
+        held.fault = Some("recording_failed".into());
+        r.on_status(later, wall, held).unwrap();
+        assert_eq!(r.trials(later)[0].outcome, "recording_failed");
         // A latched fault marks the trial, whatever else is true.
         r.on_status(later, wall, status("t1", Role::Slave, "faulted"))
             .unwrap();
