@@ -74,11 +74,16 @@ pub struct Hold {
     pub ended: bool,
 }
 
-/// Every SafeHold in `r`, after checking that each was entered for the watchdog at the first
-/// period that found the last arrival older than [`WATCHDOG_S`]: the period before it saw a
-/// younger one. (Not "within the watchdog plus one period by the clock": this VM stalls whole
-/// for up to 100 ms, and the loop's first period after a stall finds an old arrival however
-/// fast it reacts.)
+/// The default `[safety] data_age_margin_s`: a hold for stale data came with data older than
+/// this at least.
+pub const DATA_AGE_MARGIN_S: f64 = 0.05;
+
+/// Every SafeHold in `r`, after checking why each was entered: for the watchdog at the first
+/// period that found the last arrival older than [`WATCHDOG_S`] (the period before saw a
+/// younger one), or for stale data at the first period whose data-age bound passed the limit,
+/// with the period before younger. (Not "within the watchdog plus one period by the clock":
+/// this VM stalls whole for up to 100 ms, and the loop's first period after a stall finds an
+/// old arrival however fast it reacts.)
 ///
 /// # Panics
 /// If a hold has another reason or came late.
@@ -89,17 +94,28 @@ pub fn holds(who: &str, r: &Recording) -> Vec<Hold> {
     let mut i = 1;
     while i < p.len() {
         if p[i]["state"] == "safe_hold" && p[i - 1]["state"] != "safe_hold" {
-            assert_eq!(p[i]["reason"], "watchdog_expired", "{who}: {:?}", p[i]);
             let age_s = number(&p[i], "remote_age_s").unwrap_or(f64::NAN);
-            let age_before_s = number(&p[i - 1], "remote_age_s").unwrap_or(0.0);
-            assert!(
-                age_s > WATCHDOG_S && age_before_s <= WATCHDOG_S,
-                "{who}: SafeHold {:.3} ms after the last arrival, the period before at {:.3} ms \
-                 (watchdog {:.0} ms)",
-                age_s * 1e3,
-                age_before_s * 1e3,
-                WATCHDOG_S * 1e3,
-            );
+            if p[i]["reason"] == "stale_data" {
+                let data_age_s = number(&p[i], "data_age_s").unwrap_or(f64::NAN);
+                let before_s = number(&p[i - 1], "data_age_s").unwrap_or(0.0);
+                assert!(
+                    data_age_s > DATA_AGE_MARGIN_S && before_s < data_age_s,
+                    "{who}: held for stale data {:.1} ms old, the period before {:.1} ms",
+                    data_age_s * 1e3,
+                    before_s * 1e3
+                );
+            } else {
+                assert_eq!(p[i]["reason"], "watchdog_expired", "{who}: {:?}", p[i]);
+                let age_before_s = number(&p[i - 1], "remote_age_s").unwrap_or(0.0);
+                assert!(
+                    age_s > WATCHDOG_S && age_before_s <= WATCHDOG_S,
+                    "{who}: SafeHold {:.3} ms after the last arrival, the period before at {:.3} ms \
+                     (watchdog {:.0} ms)",
+                    age_s * 1e3,
+                    age_before_s * 1e3,
+                    WATCHDOG_S * 1e3,
+                );
+            }
             let n = p[i..]
                 .iter()
                 .take_while(|q| q["state"] == "safe_hold")

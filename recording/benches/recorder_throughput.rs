@@ -31,6 +31,7 @@ fn record(period: u64) -> PeriodRecord {
         force_n: 500.0 * q,
         remote_seq: Some(period as u32),
         remote_age_s: Some(3e-4),
+        data_age_s: Some(0.02),
         received_position_m: Some(q * 0.99),
         remote_position_m: q * 0.995,
         remote_velocity_m_s: q * 4.4,

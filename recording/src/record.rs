@@ -47,6 +47,9 @@ pub struct PeriodRecord {
     pub remote_seq: Option<u32>,
     /// Time since that sample arrived (s).
     pub remote_age_s: Option<f64>,
+    /// Upper bound of that sample's age from sequence numbers (s): `(seq − echo_seq)` periods
+    /// less the peer's hold; `None` until the peer echoes this station.
+    pub data_age_s: Option<f64>,
     /// The remote position as received (m), before any compensation.
     pub received_position_m: Option<f64>,
     /// The remote position the law used (m): compensated when a compensator runs.
@@ -113,6 +116,7 @@ pub const PERIOD_FIELDS: &[(&str, FieldType)] = &[
     ("force_n", FieldType::Number),
     ("remote_seq", FieldType::OptionalNumber),
     ("remote_age_s", FieldType::OptionalNumber),
+    ("data_age_s", FieldType::OptionalNumber),
     ("received_position_m", FieldType::OptionalNumber),
     ("remote_position_m", FieldType::Number),
     ("remote_velocity_m_s", FieldType::Number),
@@ -283,6 +287,7 @@ pub(crate) fn example_record(period: u64) -> PeriodRecord {
         force_n: 0.25,
         remote_seq: Some(period as u32),
         remote_age_s: Some(5e-5),
+        data_age_s: Some(0.021),
         received_position_m: Some(0.9e-3),
         remote_position_m: 0.95e-3,
         remote_velocity_m_s: 0.0,

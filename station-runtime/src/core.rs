@@ -247,6 +247,8 @@ pub struct PeriodOutput {
     pub remote: Option<RemoteSeen>,
     /// Round trip to the peer (s), measured on the newest echo of one of this station's samples.
     pub rtt_s: Option<f64>,
+    /// The newest remote sample's age bound (s, [`crate::supervisor`] module docs).
+    pub data_age_s: Option<f64>,
     /// The CDOB's round trip in periods, at a master running it.
     pub cdob_round_trip_ticks: Option<u32>,
     /// The TDPA observer and what its controller did this period.
@@ -853,6 +855,7 @@ impl<D: Device> StationCore<D> {
                 age_s: now_s - r.arrival_s,
             }),
             rtt_s: self.rtt_s,
+            data_age_s,
             cdob_round_trip_ticks,
             passivity,
         }

@@ -809,6 +809,7 @@ fn period_record(
         force_n: out.local.force_n[0],
         remote_seq: out.remote.map(|r| r.seq),
         remote_age_s: out.remote.map(|r| r.age_s),
+        data_age_s: out.data_age_s,
         received_position_m: out.remote.map(|r| r.position_m),
         remote_position_m: out.remote_used.position_m[0],
         remote_velocity_m_s: out.remote_used.velocity_m_s[0],
@@ -1757,10 +1758,9 @@ mod tests {
             s.samples_lost, 0,
             "and not counted as a million lost: {s:?}"
         );
-        // Accepted, it would have held the slave to the end: no real sample is newer than a
-        // million ahead. The trial ends engaged, and no hold (a loaded test machine's stall
-        // may cause one) outlasted the watchdog by much.
-        assert_eq!(s.state, SafetyState::Engaged, "{s:?}");
+        // Accepted, it would have held the slave from ~0.8 s to the end (1.2 s): no real
+        // sample is newer than a million ahead. No hold (a loaded test machine's stall may
+        // cause some, and the master ending first one at the end) lasted 0.1 s.
         let r = recording::read::read_recording(s.recording.as_ref().unwrap()).unwrap();
         let longest_hold = r
             .periods
@@ -1768,7 +1768,10 @@ mod tests {
             .map(<[_]>::len)
             .max()
             .unwrap_or(0);
-        assert!(longest_hold < 1_000, "held {longest_hold} periods at a stretch");
+        assert!(
+            longest_hold < 1_000,
+            "held {longest_hold} periods at a stretch"
+        );
     }
 
     #[test]

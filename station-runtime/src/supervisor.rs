@@ -191,7 +191,10 @@ pub struct SafetyLimits {
     /// one does not engage unless `expected_round_trip_s` says so.
     #[serde(default = "default_max_data_age_s")]
     pub max_data_age_s: f64,
-    /// Slack on the data-age bound (s): jitter, packetisation and a `cdob` slave's playout.
+    /// Slack on the data-age bound (s): jitter on both paths, packetisation, a `cdob` slave's
+    /// playout, and the host's stalls. The bound is a round trip, so a slow *return* path
+    /// ages the data too: at 30 ms, a C10 pair through the relay over TLS held on a 57 ms
+    /// round trip (fault drill c).
     #[serde(default = "default_data_age_margin_s")]
     pub data_age_margin_s: f64,
     /// How far ahead of the last accepted sample a sequence number may jump, beyond what the
@@ -230,7 +233,7 @@ fn default_max_data_age_s() -> f64 {
     1.0
 }
 fn default_data_age_margin_s() -> f64 {
-    0.03
+    0.05
 }
 fn default_seq_jump_margin_s() -> f64 {
     0.1
@@ -691,10 +694,10 @@ mod tests {
     #[test]
     fn old_data_holds_and_stays_held_while_it_is_old_then_young_data_realigns() {
         let mut s = engaged();
-        // Measured at pairing: 10 ms, plus the 30 ms margin.
-        assert!((s.data_age_limit_s(1.0) - 0.04).abs() < 1e-12);
+        // Measured at pairing: 10 ms, plus the 50 ms margin.
+        assert!((s.data_age_limit_s(1.0) - 0.06).abs() < 1e-12);
         let at = |t: f64, age: f64| SupervisorInputs::nominal(t, Some(t), Some(age));
-        assert_eq!(s.update(&at(1.0, 0.039)), SafetyState::Engaged);
+        assert_eq!(s.update(&at(1.0, 0.059)), SafetyState::Engaged);
         // Samples keep arriving, but 2 s old: held, and held while they stay old.
         assert_eq!(s.update(&at(1.001, 2.0)), SafetyState::SafeHold);
         assert_eq!(s.reason(), Some(FaultReason::StaleData));
