@@ -16,8 +16,13 @@ x-station: &station
     memlock: -1
   stop_signal: SIGINT
   stop_grace_period: 10s
+  environment:
+    # The site's operator key, shared with web-status: only commands signed with it
+    # acknowledge or start a station (docs/safety.md).
+    TELEHAPTIC_OPERATOR_KEY: /var/lib/telehaptic/keys/operator.key
   volumes:
     - recordings:/var/lib/telehaptic/recordings
+    - keys:/var/lib/telehaptic/keys
 
 services:
   slave:
@@ -34,7 +39,11 @@ services:
     environment:
       # At least 16 characters; put a real one in a .env file next to this one.
       TELEHAPTIC_WEB_TOKEN: ${TELEHAPTIC_WEB_TOKEN:?set TELEHAPTIC_WEB_TOKEN}
+      TELEHAPTIC_OPERATOR_KEY: /var/lib/telehaptic/keys/operator.key
+    volumes:
+      - keys:/var/lib/telehaptic/keys
     command: ["web-status", "--config", "/etc/telehaptic/web-status.toml"]
 
 volumes:
   recordings:
+  keys:

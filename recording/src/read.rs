@@ -10,7 +10,8 @@ use mcap::read::Options;
 
 use crate::RecordingError;
 use crate::record::{
-    COMMANDS_TOPIC, EVENTS_TOPIC, PALPATION_FIELDS, PALPATION_TOPIC, PERIOD_FIELDS, STATE_TOPIC,
+    COMMANDS_TOPIC, EVENTS_TOPIC, LINK_TOPIC, PALPATION_FIELDS, PALPATION_TOPIC, PERIOD_FIELDS,
+    STATE_TOPIC,
 };
 use crate::writer::RecordingMetadata;
 
@@ -28,6 +29,8 @@ pub struct Recording {
     pub events: Vec<JsonObject>,
     /// The command channel's messages.
     pub commands: Vec<JsonObject>,
+    /// The link channel's messages (the link counters every status interval).
+    pub link: Vec<JsonObject>,
     /// The palpation channel's messages (a palpation trial's only).
     pub palpation: Vec<JsonObject>,
     /// Whether the file has its footer (the station finished it).
@@ -77,6 +80,7 @@ pub fn read_recording_bytes(bytes: &[u8]) -> Result<Recording, String> {
             STATE_TOPIC => recording.periods.push(object),
             EVENTS_TOPIC => recording.events.push(object),
             COMMANDS_TOPIC => recording.commands.push(object),
+            LINK_TOPIC => recording.link.push(object),
             PALPATION_TOPIC => recording.palpation.push(object),
             _ => {}
         }

@@ -14,6 +14,8 @@ pub const EVENTS_TOPIC: &str = "/events";
 /// Topic of the command channel: every command a station received, whom from, and what it did
 /// with it.
 pub const COMMANDS_TOPIC: &str = "/commands";
+/// Topic of the link channel: the station's link counters, every status interval.
+pub const LINK_TOPIC: &str = "/link";
 /// Topic of a palpation trial's measurement channel.
 pub const PALPATION_TOPIC: &str = "/palpation";
 /// Metadata record naming a palpation trial's specimens (`specimens`: a JSON array, one object
@@ -174,6 +176,34 @@ pub struct CommandEvent {
     /// Why it was refused, when it was.
     pub refused_because: Option<String>,
 }
+
+/// The station's link counters since it started, as its status publishes them (every 100 ms):
+/// loss as RTP counts it (RFC 3550 §6.4.1), refusals.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LinkRecord {
+    /// `CLOCK_MONOTONIC` of the newest period recorded (ns).
+    pub time_ns: u64,
+    /// Samples sent to the peer.
+    pub samples_sent: u64,
+    /// Samples received from the peer (late and reordered ones included).
+    pub samples_received: u64,
+    /// Samples lost: expected from the highest sequence number, minus received.
+    pub samples_lost: u64,
+    /// Frames refused (undecodable, oversized, out of any sequence window).
+    pub frames_rejected: u64,
+    /// Commands refused (a peer's acknowledge or start, an unsigned one).
+    pub commands_refused: u64,
+}
+
+/// Every [`LinkRecord`] field.
+pub const LINK_FIELDS: &[(&str, FieldType)] = &[
+    ("time_ns", FieldType::Number),
+    ("samples_sent", FieldType::Number),
+    ("samples_received", FieldType::Number),
+    ("samples_lost", FieldType::Number),
+    ("frames_rejected", FieldType::Number),
+    ("commands_refused", FieldType::Number),
+];
 
 /// Every [`CommandEvent`] field.
 pub const COMMAND_FIELDS: &[(&str, FieldType)] = &[
@@ -371,6 +401,17 @@ mod tests {
         };
         let json = serde_json::to_string(&command).unwrap();
         let names: Vec<&str> = COMMAND_FIELDS.iter().map(|(n, _)| *n).collect();
+        assert_eq!(keys_in_order(&json), names);
+        let link = LinkRecord {
+            time_ns: 1,
+            samples_sent: 2,
+            samples_received: 3,
+            samples_lost: 4,
+            frames_rejected: 5,
+            commands_refused: 6,
+        };
+        let json = serde_json::to_string(&link).unwrap();
+        let names: Vec<&str> = LINK_FIELDS.iter().map(|(n, _)| *n).collect();
         assert_eq!(keys_in_order(&json), names);
     }
 

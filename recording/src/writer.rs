@@ -24,9 +24,9 @@ use serde::Serialize;
 
 use crate::RecordingError;
 use crate::record::{
-    COMMAND_FIELDS, COMMANDS_TOPIC, CommandEvent, EVENT_FIELDS, EVENTS_TOPIC, PALPATION_FIELDS,
-    PALPATION_TOPIC, PERIOD_FIELDS, PalpationRecord, PeriodRecord, STATE_TOPIC, TransitionEvent,
-    json_schema,
+    COMMAND_FIELDS, COMMANDS_TOPIC, CommandEvent, EVENT_FIELDS, EVENTS_TOPIC, LINK_FIELDS,
+    LINK_TOPIC, LinkRecord, PALPATION_FIELDS, PALPATION_TOPIC, PERIOD_FIELDS, PalpationRecord,
+    PeriodRecord, STATE_TOPIC, TransitionEvent, json_schema,
 };
 
 /// The longest a record may wait in the writer before it is on disk in a closed chunk.
@@ -50,6 +50,8 @@ pub struct WriterCounts {
     pub palpation: u64,
     /// Command events written.
     pub commands: u64,
+    /// Link records written.
+    pub link: u64,
     /// Flushes (closed chunks).
     pub flushes: u64,
 }
@@ -82,6 +84,7 @@ pub struct RecordingWriter {
     state_channel: u16,
     events_channel: u16,
     commands_channel: u16,
+    link_channel: u16,
     palpation_channel: u16,
     buf: Vec<u8>,
     counts: WriterCounts,
@@ -142,6 +145,13 @@ impl RecordingWriter {
                 json_schema("CommandEvent", COMMAND_FIELDS).as_bytes(),
             )
             .map_err(m)?;
+        let link_schema = mcap
+            .add_schema(
+                "telehaptic.LinkRecord",
+                "jsonschema",
+                json_schema("LinkRecord", LINK_FIELDS).as_bytes(),
+            )
+            .map_err(m)?;
         let palpation_schema = mcap
             .add_schema(
                 "telehaptic.PalpationRecord",
@@ -158,6 +168,9 @@ impl RecordingWriter {
             .map_err(m)?;
         let commands_channel = mcap
             .add_channel(commands_schema, COMMANDS_TOPIC, "json", &no_meta)
+            .map_err(m)?;
+        let link_channel = mcap
+            .add_channel(link_schema, LINK_TOPIC, "json", &no_meta)
             .map_err(m)?;
         // Every recording declares the palpation channel; only a palpation trial writes to it.
         let palpation_channel = mcap
@@ -176,6 +189,7 @@ impl RecordingWriter {
             state_channel,
             events_channel,
             commands_channel,
+            link_channel,
             palpation_channel,
             buf: Vec::with_capacity(1024),
             counts: WriterCounts::default(),
@@ -263,6 +277,21 @@ impl RecordingWriter {
             event,
         )?;
         self.counts.commands += 1;
+        Ok(())
+    }
+
+    /// Appends the link counters.
+    ///
+    /// # Errors
+    /// A write failure.
+    pub fn write_link(&mut self, record: &LinkRecord) -> Result<(), RecordingError> {
+        self.write_json(
+            self.link_channel,
+            self.counts.link as u32,
+            record.time_ns,
+            record,
+        )?;
+        self.counts.link += 1;
         Ok(())
     }
 

@@ -21,6 +21,20 @@
 //! the recording, flushing at least every [`FLUSH_INTERVAL`], logs each safety transition and
 //! hands the link thread a status document every [`STATUS_INTERVAL`].
 //!
+//! ## Safety authority
+//! (`docs/safety.md` has the rules and their tests.) Stop is open: an e-stop from this site's
+//! operator (signed or not) or from the peer, and a fault the peer reports (its samples'
+//! `FAULT` flag, its `Fault` control message), latch here. Resume is the operator's: the link
+//! thread takes an acknowledge or a start only from the station's `…/command` key, signed
+//! with the site's operator key ([`protocol::operator`]); anything else is refused, logged,
+//! counted (`commands_refused`) and recorded on the `/commands` channel with its origin. An
+//! acknowledge leaves the station idle; only the operator's start, or the first pairing of a
+//! process that did not come up latched, starts it. Every change of the latch is persisted by
+//! the link thread ([`crate::latch`]), and one of this station's own goes to the peer as a
+//! reliable `Fault` message. Sequence numbers pass a [`SequenceTracker`] first: loss as RTP
+//! counts it, forged jumps refused. A recording that fails is a safety event
+//! ([`RecordingFailureAction`]), not the end of the monitor thread.
+//!
 //! ## Samples go in packets
 //! The control thread produces a sample every period; the link thread sends them grouped,
 //! [`LiveOptions::samples_per_packet`] to a transport message (`[link] packet_interval_ms`,
@@ -867,6 +881,24 @@ impl Monitor {
         }
     }
 
+    /// Writes the link counters to the recording (the `/link` channel).
+    fn record_link(&mut self, shared: &Shared) {
+        let (Some(w), Some(last)) = (self.writer.as_mut(), self.last) else {
+            return;
+        };
+        let link = recording::record::LinkRecord {
+            time_ns: last.time_ns,
+            samples_sent: shared.sent.load(Ordering::Relaxed),
+            samples_received: shared.received.load(Ordering::Relaxed),
+            samples_lost: shared.lost.load(Ordering::Relaxed),
+            frames_rejected: shared.rejected.load(Ordering::Relaxed),
+            commands_refused: shared.commands_refused.load(Ordering::Relaxed),
+        };
+        if let Err(e) = w.write_link(&link) {
+            self.recording_failed(&e);
+        }
+    }
+
     fn record(&mut self, r: &PeriodRecord) {
         if let Some(w) = self.writer.as_mut()
             && let Err(e) = w.write_period(r)
@@ -1055,6 +1087,7 @@ fn monitor_loop(
         }
         if last_status.elapsed() >= STATUS_INTERVAL {
             let sessions = shared.session.load(Ordering::Relaxed);
+            monitor.record_link(shared);
             if let Some(s) = monitor.status(shared, sessions, records.slots() as u64) {
                 // A full channel means the link thread is behind: skip, the next one follows.
                 let _ = status_tx.try_send(s);

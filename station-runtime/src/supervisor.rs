@@ -2,12 +2,13 @@
 //! period, before anything reaches the actuator (`../shared/DESIGN.md` §8).
 //!
 //! ```text
-//!          start            aligned           watchdog
+//!          start            aligned       watchdog, stale data,
 //!   Idle ────────► Aligning ───────► Engaged ─────────► SafeHold
-//!    ▲                ▲                                    │
-//!    │                └──────── fresh remote samples ──────┘
-//!    │ acknowledge
-//!  Faulted ◄──── any state: NaN/inf, force / position / velocity limit, e-stop
+//!    ▲                ▲              recording failed      │
+//!    │                └────── fresh and young samples ─────┘
+//!    │ acknowledge (the operator's)
+//!  Faulted ◄──── any state: NaN/inf, force / position / velocity limit, e-stop,
+//!                a remote value outside the envelope, the peer's fault (unless idle)
 //! ```
 //!
 //! - **Fresh data** is data that both *arrived* recently and is *young*:

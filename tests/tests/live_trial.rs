@@ -355,6 +355,20 @@ fn a_pair_at_fifty_ms_jitter_and_one_percent_loss_reports_one_percent_lost() {
             "{name}: {:.3} % lost, 1 % injected: {v}",
             fraction * 100.0
         );
+        // The recording's link channel carries the same count, every status interval.
+        let r = read_recording(&recordings(&pair.dir, name)[0]).unwrap();
+        let last = r.link.last().expect("link records");
+        let (lost, received) = (
+            last["samples_lost"].as_f64().unwrap(),
+            last["samples_received"].as_f64().unwrap(),
+        );
+        let recorded = lost / (lost + received);
+        assert!(r.link.len() > 40, "{} link records in 6 s", r.link.len());
+        assert!(
+            (recorded - 0.01).abs() <= 0.005,
+            "{name}: the recording says {:.3} % lost",
+            recorded * 100.0
+        );
     }
 }
 
