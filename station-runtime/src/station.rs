@@ -720,9 +720,16 @@ pub fn print_summary(summary: &LiveSummary, json: bool) -> Result<()> {
         t.missed,
         100.0 * t.missed_fraction
     );
+    let expected = summary.samples_received + summary.samples_lost;
     println!(
-        "  link                 {} samples sent, {} received, {} rejected, {} ring drops",
-        summary.samples_sent, summary.samples_received, summary.frames_rejected, summary.ring_drops
+        "  link                 {} samples sent, {} received, {} lost ({:.2} %), {} rejected, {} ring drops, {} commands refused",
+        summary.samples_sent,
+        summary.samples_received,
+        summary.samples_lost,
+        100.0 * summary.samples_lost as f64 / expected.max(1) as f64,
+        summary.frames_rejected,
+        summary.ring_drops,
+        summary.commands_refused
     );
     println!(
         "  engaged              {} periods, position error as seen {:.2} µm RMS, peak force estimate {:.3} N{}",
@@ -750,6 +757,9 @@ pub fn print_summary(summary: &LiveSummary, json: bool) -> Result<()> {
             summary.recorder_overflows
         ),
         None => println!("  recording            off"),
+    }
+    if let Some(e) = &summary.recording_error {
+        println!("  recording failed     {e}");
     }
     Ok(())
 }
