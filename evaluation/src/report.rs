@@ -82,13 +82,19 @@ pub fn verdict(m: &TrialMetrics) -> String {
     if m.stable {
         return "stable".into();
     }
-    for (who, state, reason) in [
+    // A fault at one station latches the other as `peer_fault`: name the one it started at.
+    let faulted = [
         ("master", m.master_state, m.master_reason),
         ("slave", m.slave_state, m.slave_reason),
-    ] {
-        if state == SafetyState::Faulted {
-            return format!("{who} {}", reason.map_or("fault", |r| r.as_str()));
-        }
+    ]
+    .into_iter()
+    .filter(|(_, state, _)| *state == SafetyState::Faulted);
+    let origin = faulted
+        .clone()
+        .find(|(_, _, reason)| !reason.is_some_and(|r| r.from_peer()))
+        .or_else(|| faulted.clone().next());
+    if let Some((who, _, reason)) = origin {
+        return format!("{who} {}", reason.map_or("fault", |r| r.as_str()));
     }
     if m.oscillating {
         return "oscillating".into();

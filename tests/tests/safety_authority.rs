@@ -76,10 +76,16 @@ fn newest_recording(pair: &StationPair, role: &str) -> Recording {
     read_recording(files.last().expect("a recording")).expect("a readable recording")
 }
 
-#[test]
-fn stop_is_open_and_crosses_the_link_and_only_the_operator_resumes() {
-    let _serial = serial();
-    let pair = StationPair::new("authority");
+/// A running pair (each started once its peer's Zenoh listens) and a web-status connected to
+/// both with the pair's operator key and [`TOKEN`]; its HTTP port.
+struct WatchedTrial {
+    slave: Running,
+    master: Running,
+    web: Running,
+    http_port: u16,
+}
+
+fn start_watched(pair: &StationPair, seconds: &str) -> WatchedTrial {
     let http_port = free_port();
     let config = pair.dir.join("web-status.toml");
     std::fs::write(
@@ -92,9 +98,9 @@ fn stop_is_open_and_crosses_the_link_and_only_the_operator_resumes() {
         ),
     )
     .unwrap();
-    let slave = Running::spawn(&mut pair.slave(&["--seconds", "600"]));
+    let slave = Running::spawn(&mut pair.slave(&["--seconds", seconds]));
     wait_listening(&pair.slave_endpoint);
-    let master = Running::spawn(&mut pair.master(&["--seconds", "600"]));
+    let master = Running::spawn(&mut pair.master(&["--seconds", seconds]));
     wait_listening(&pair.master_endpoint);
     let web = Running::spawn(
         Command::new(workspace_binary("web-status", "web-status"))
@@ -103,6 +109,24 @@ fn stop_is_open_and_crosses_the_link_and_only_the_operator_resumes() {
             .env("TELEHAPTIC_WEB_TOKEN", TOKEN)
             .stderr(std::fs::File::create(pair.dir.join("web-status.log")).unwrap()),
     );
+    WatchedTrial {
+        slave,
+        master,
+        web,
+        http_port,
+    }
+}
+
+#[test]
+fn stop_is_open_and_crosses_the_link_and_only_the_operator_resumes() {
+    let _serial = serial();
+    let pair = StationPair::new("authority");
+    let WatchedTrial {
+        slave,
+        master,
+        web,
+        http_port,
+    } = start_watched(&pair, "600");
     let checks = Command::new("python3")
         .arg(python_dir().join("safety_authority.py"))
         .arg(format!("http://127.0.0.1:{http_port}"))
@@ -462,28 +486,12 @@ fn a_recorder_that_runs_out_of_disk_holds_the_station_and_ends_the_trial() {
         .expect("mount");
     assert!(mounted.success(), "mount -t tmpfs: {mounted}");
     let _mount = Mounted(dir);
-    let http_port = free_port();
-    let config = pair.dir.join("web-status.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "listen = \"127.0.0.1:{http_port}\"\n[zenoh]\nconnect = [{:?}, {:?}]\n[operator]\nkey_file = {:?}\n",
-            pair.slave_endpoint,
-            pair.master_endpoint,
-            operator_key(&pair.dir).display().to_string()
-        ),
-    )
-    .unwrap();
-    let slave = Running::spawn(&mut pair.slave(&["--seconds", "60"]));
-    wait_listening(&pair.slave_endpoint);
-    let master = Running::spawn(&mut pair.master(&["--seconds", "60"]));
-    wait_listening(&pair.master_endpoint);
-    let web = Running::spawn(
-        Command::new(workspace_binary("web-status", "web-status"))
-            .arg("--config")
-            .arg(&config)
-            .stderr(std::fs::File::create(pair.dir.join("web-status.log")).unwrap()),
-    );
+    let WatchedTrial {
+        slave,
+        master,
+        web,
+        http_port,
+    } = start_watched(&pair, "60");
     let addr: std::net::SocketAddr = format!("127.0.0.1:{http_port}").parse().unwrap();
     let get = |path: &str| -> Option<serde_json::Value> {
         let (code, body) = telehaptic_tests::netem::http_get(addr, path).ok()?;
