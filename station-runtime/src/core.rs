@@ -452,6 +452,8 @@ pub struct StationCore<D> {
     /// At a `cdob` slave: the constant offset between the master's nominal model and this
     /// slave, captured when it starts applying references (m).
     servo_offset_m: Option<f64>,
+    /// At a `cdob` slave: the position this period's reference servos it to (m).
+    servo_target_m: Option<f64>,
     /// The previous period's `now_s`, to measure the period.
     last_now_s: Option<f64>,
     /// The sequence number of the last sample sent, for the data's age.
@@ -523,6 +525,7 @@ impl<D: Device> StationCore<D> {
             playout: Playout::new(PLAYOUT_LAG_TICKS, channel.tdpa.period_s()),
             played_m_s2: None,
             servo_offset_m: None,
+            servo_target_m: None,
             last_now_s: None,
             last_sent_seq: None,
             peer_reported: None,
@@ -587,8 +590,8 @@ impl<D: Device> StationCore<D> {
     }
 
     /// Whether the newest remote sample's position and velocity are inside the stroke and the
-    /// velocity limit (the peer's own limits, which the trial's both stations share), and its
-    /// reference's model state too.
+    /// velocity limit (the peer's own limits, which the trial's both stations share), and, at a
+    /// `cdob` slave, the reference's model velocity and the position it servos to.
     fn remote_in_envelope(&self) -> bool {
         let Some(r) = self.remote else { return true };
         let l = self.supervisor.limits();
@@ -596,9 +599,12 @@ impl<D: Device> StationCore<D> {
         let speed = |v: f64| v.abs() <= l.velocity_limit_m_s;
         let mut ok = stroke(first(&r.sample.position)) && speed(first(&r.sample.velocity));
         if let Some(reference) = &r.sample.reference {
-            ok &= stroke(first(&reference.position)) && speed(first(&reference.velocity));
+            ok &= speed(first(&reference.velocity));
         }
-        ok
+        // A `cdob` reference's model position is the master's nominal model, offset from the
+        // slave by the offset captured when it started applying references: what the slave
+        // servos to, and what must lie in the stroke, is the model less that offset.
+        ok && self.servo_target_m.is_none_or(stroke)
     }
 
     /// Starts a new session with a (possibly restarted) peer: forgets the previous peer's
@@ -714,6 +720,7 @@ impl<D: Device> StationCore<D> {
         } else {
             None
         };
+        self.servo_target_m = None;
         self.played_m_s2 = played.map(|p| self.servo_to_model(&local, &p));
         // 3. The remote state the law uses.
         let received = self.received().unwrap_or(local);
@@ -874,6 +881,7 @@ impl<D: Device> StationCore<D> {
         let offset = *self
             .servo_offset_m
             .get_or_insert(model.model_position_m - local.position_m[0]);
+        self.servo_target_m = Some(model.model_position_m - offset);
         model.acceleration_m_s2
             + self.hold.kp_per_s2 * (model.model_position_m - offset - local.position_m[0])
             + self.hold.kv_per_s * (model.model_velocity_m_s - local.velocity_m_s[0])
