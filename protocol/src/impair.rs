@@ -173,9 +173,21 @@ pub enum ProfileError {
         /// Why.
         reason: &'static str,
     },
-    /// TOML that does not describe a profile.
+    /// TOML that does not describe a profile: toml's message (which quotes the offending
+    /// text), and the line it points at.
     #[error("invalid impairment TOML: {0}")]
-    Toml(String),
+    Toml(String, Option<usize>),
+}
+
+impl ProfileError {
+    /// The line of the profile file the error points at, when TOML says.
+    #[must_use]
+    pub fn line(&self) -> Option<usize> {
+        match self {
+            Self::Toml(_, line) => *line,
+            _ => None,
+        }
+    }
 }
 
 fn probability(field: &'static str, p: f64) -> Result<(), ProfileError> {
@@ -305,7 +317,12 @@ impl ImpairmentProfile {
     /// # Errors
     /// [`ProfileError::Toml`] naming the field, or an invalid value.
     pub fn from_toml(text: &str) -> Result<Self, ProfileError> {
-        let p: Self = toml::from_str(text).map_err(|e| ProfileError::Toml(e.to_string()))?;
+        let p: Self = toml::from_str(text).map_err(|e| {
+            let line = e
+                .span()
+                .map(|s| text[..s.start.min(text.len())].lines().count().max(1));
+            ProfileError::Toml(e.to_string(), line)
+        })?;
         p.validate()?;
         Ok(p)
     }

@@ -56,6 +56,7 @@ fn udp_one_way(to_relay: Option<&Arc<Relay>>, origin: Instant) -> Vec<f64> {
             relay,
             "127.0.0.1:0".parse().expect("addr"),
             rx.local_addr().expect("addr"),
+            udp::DEFAULT_IDLE_EXPIRY,
         )
         .expect("relay"),
         None => rx.local_addr().expect("addr"),

@@ -47,6 +47,25 @@ pub fn load_profile(path: &Path) -> anyhow::Result<ImpairmentProfile> {
     ImpairmentProfile::from_toml(&text).with_context(|| format!("profile {}", path.display()))
 }
 
+/// Why `load` refused `path`, without any of its content: it could not be read (the OS's
+/// reason), or it is not a valid profile (at which line, when TOML says).
+fn load_refusal(path: &Path, e: &anyhow::Error) -> String {
+    if let Some(io) = e.downcast_ref::<std::io::Error>() {
+        return format!("reading profile {}: {}", path.display(), io.kind());
+    }
+    let line = e
+        .chain()
+        .find_map(|c| c.downcast_ref::<protocol::impair::ProfileError>())
+        .and_then(protocol::impair::ProfileError::line)
+        .map(|l| format!(" (at line {l})"))
+        .unwrap_or_default();
+    format!(
+        "{} is not a valid profile{line}; `telehaptic-relay netem-args {}` as its owner shows why",
+        path.display(),
+        path.display()
+    )
+}
+
 /// Answers one command line.
 #[must_use]
 pub fn answer(relay: &Relay, line: &str) -> String {
@@ -61,7 +80,12 @@ pub fn answer(relay: &Relay, line: &str) -> String {
     };
     match cmd {
         "set" => apply(arg.trim().parse().map_err(anyhow::Error::from)),
-        "load" => apply(load_profile(Path::new(arg.trim()))),
+        // The relay may read files its caller cannot: a refusal names the file and the line,
+        // never what the file holds (toml's messages quote the offending text).
+        "load" => match load_profile(Path::new(arg.trim())) {
+            Ok(p) => apply(Ok(p)),
+            Err(e) => format!("error: {}", load_refusal(Path::new(arg.trim()), &e)),
+        },
         "profile" => {
             serde_json::to_string(&relay.profile.get()).unwrap_or_else(|e| format!("error: {e}"))
         }
@@ -78,6 +102,8 @@ pub fn answer(relay: &Relay, line: &str) -> String {
 pub fn serve(relay: &Arc<Relay>, path: &Path) -> std::io::Result<()> {
     let _ = std::fs::remove_file(path);
     let listener = UnixListener::bind(path)?;
+    // Only the relay's user (and root) may change the impairment.
+    std::fs::set_permissions(path, std::os::unix::fs::PermissionsExt::from_mode(0o600))?;
     let relay = relay.clone();
     std::thread::Builder::new()
         .name("relay-control".into())
@@ -126,6 +152,19 @@ mod tests {
         assert!(answer(&relay, "set delay=-5ms").starts_with("error: "));
         assert!(answer(&relay, "set bogus").starts_with("error: "));
         assert!(answer(&relay, "load /nonexistent.toml").contains("reading profile"));
+        // A file that is not a profile: its content never comes back.
+        let secret = std::env::temp_dir().join(format!("relay-secret-{}", std::process::id()));
+        std::fs::write(&secret, "hunter2-secret = \"root:$6$salt$hash\"\n").unwrap();
+        let refused = answer(&relay, &format!("load {}", secret.display()));
+        assert!(
+            refused.starts_with("error: ") && refused.contains("line 1"),
+            "{refused}"
+        );
+        assert!(
+            !refused.contains("hunter2") && !refused.contains("root:"),
+            "{refused}"
+        );
+        std::fs::remove_file(&secret).unwrap();
         assert!(answer(&relay, "fly").contains("unknown command"));
         let p: serde_json::Value = serde_json::from_str(&answer(&relay, "profile")).unwrap();
         assert_eq!(p["delay_ms"], 150.0);

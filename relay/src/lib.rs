@@ -25,7 +25,7 @@ pub mod release;
 pub mod tcp;
 pub mod udp;
 
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use protocol::impair::{ImpairmentModel, ImpairmentProfile, ImpairmentStats, ProfileError};
@@ -133,6 +133,8 @@ struct StatsInner {
     impairment: ImpairmentStats,
     delivered: u64,
     bytes_in: u64,
+    /// Datagrams dropped because the direction's held bytes were at their bound.
+    dropped_full: u64,
     /// How late each frame left after its release time (ns).
     late_ns: hdrhistogram::Histogram<u64>,
 }
@@ -156,6 +158,9 @@ pub struct DirectionReport {
     pub reordered: u64,
     /// Frames handed over.
     pub delivered: u64,
+    /// Datagrams dropped because the direction held [`MAX_HELD_BYTES_PER_DIRECTION`] (or the
+    /// relay [`MAX_HELD_BYTES`]) already: a consumer slower than its producer.
+    pub dropped_full: u64,
     /// How late frames left after their release time: the relay's own delay error (µs).
     pub release_error_p50_us: f64,
     /// Its 99th percentile (µs).
@@ -174,6 +179,7 @@ impl DirectionStats {
                 impairment: ImpairmentStats::default(),
                 delivered: 0,
                 bytes_in: 0,
+                dropped_full: 0,
                 late_ns: hdrhistogram::Histogram::new_with_bounds(1, 60_000_000_000, 3)
                     .expect("valid histogram bounds"),
             }),
@@ -189,6 +195,11 @@ impl DirectionStats {
         let mut s = self.lock();
         s.impairment = model.stats();
         s.bytes_in += len as u64;
+    }
+
+    /// A datagram was dropped: its direction's held bytes were at their bound.
+    pub fn dropped_full(&self) {
+        self.lock().dropped_full += 1;
     }
 
     /// A frame left `late_ns` after its release time.
@@ -219,6 +230,7 @@ impl DirectionStats {
             duplicated: s.impairment.duplicated,
             reordered: s.impairment.reordered,
             delivered: s.delivered,
+            dropped_full: s.dropped_full,
             release_error_p50_us: q(0.5),
             release_error_p99_us: q(0.99),
             release_error_max_us: if s.late_ns.is_empty() {
@@ -236,14 +248,27 @@ pub struct Registry {
     directions: Mutex<Vec<Arc<DirectionStats>>>,
 }
 
+/// Ended directions whose figures the registry keeps for reports (the oldest are forgotten
+/// beyond it: a UDP client per source port would otherwise grow it without end).
+pub const MAX_ENDED_DIRECTIONS: usize = 256;
+
 impl Registry {
-    /// Adds (and returns) a direction's figures.
+    /// Adds (and returns) a direction's figures, forgetting the oldest ended directions beyond
+    /// [`MAX_ENDED_DIRECTIONS`].
     pub fn direction(&self, name: String) -> Arc<DirectionStats> {
         let d = DirectionStats::new(name);
-        self.directions
+        let mut all = self
+            .directions
             .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .push(d.clone());
+            .unwrap_or_else(PoisonError::into_inner);
+        // A direction has ended when only the registry still holds its figures.
+        let mut ended = all.iter().filter(|d| Arc::strong_count(d) == 1).count();
+        all.retain(|d| {
+            let forget = ended > MAX_ENDED_DIRECTIONS && Arc::strong_count(d) == 1;
+            ended -= usize::from(forget);
+            !forget
+        });
+        all.push(d.clone());
         d
     }
 
@@ -273,6 +298,84 @@ pub struct Relay {
     /// The one clock arrivals are stamped and releases timed with.
     pub clock: protocol::clock::MonotonicClock,
     streams: AtomicU64,
+    /// Bytes waiting for release in every direction.
+    held_bytes: Arc<AtomicUsize>,
+}
+
+/// The most bytes one direction holds for release. Beyond it a stream's reader waits (the
+/// sender sees TCP's back-pressure) and datagrams are dropped ([`DirectionReport::dropped_full`]).
+/// 16 MiB is 6.7 s of a 10 kHz pair's Zenoh stream at the 2.4 MB/s measured on loopback.
+pub const MAX_HELD_BYTES_PER_DIRECTION: usize = 16 << 20;
+/// The most bytes the whole relay holds for release.
+pub const MAX_HELD_BYTES: usize = 256 << 20;
+
+/// The bytes a direction holds for release, against its bound and the relay's.
+#[derive(Debug)]
+pub struct HeldBudget {
+    direction: AtomicUsize,
+    relay: Arc<AtomicUsize>,
+    /// Set when the release thread has gone: a waiting reader stops waiting.
+    closed: AtomicBool,
+}
+
+/// Bytes reserved in a [`HeldBudget`] for one frame; given back when dropped.
+#[derive(Debug)]
+pub struct Reservation {
+    bytes: usize,
+    budget: Option<Arc<HeldBudget>>,
+}
+
+impl Reservation {
+    /// A frame outside any budget (tests of the release loop).
+    #[must_use]
+    pub fn untracked() -> Self {
+        Self {
+            bytes: 0,
+            budget: None,
+        }
+    }
+}
+
+impl Drop for Reservation {
+    fn drop(&mut self) {
+        if let Some(b) = &self.budget {
+            b.direction.fetch_sub(self.bytes, Ordering::AcqRel);
+            b.relay.fetch_sub(self.bytes, Ordering::AcqRel);
+        }
+    }
+}
+
+impl HeldBudget {
+    fn new(relay: Arc<AtomicUsize>) -> Arc<Self> {
+        Arc::new(Self {
+            direction: AtomicUsize::new(0),
+            relay,
+            closed: AtomicBool::new(false),
+        })
+    }
+
+    /// Reserves `bytes`, unless that would take the direction past
+    /// [`MAX_HELD_BYTES_PER_DIRECTION`] or the relay past [`MAX_HELD_BYTES`] (a frame into an
+    /// empty direction always fits, so one larger than the bound still moves).
+    #[must_use]
+    pub fn try_reserve(self: &Arc<Self>, bytes: usize) -> Option<Reservation> {
+        let before = self.direction.fetch_add(bytes, Ordering::AcqRel);
+        let relay_before = self.relay.fetch_add(bytes, Ordering::AcqRel);
+        let reservation = Reservation {
+            bytes,
+            budget: Some(self.clone()),
+        };
+        let fits = before == 0
+            || (before + bytes <= MAX_HELD_BYTES_PER_DIRECTION
+                && relay_before + bytes <= MAX_HELD_BYTES);
+        fits.then_some(reservation)
+    }
+
+    /// Bytes held now.
+    #[must_use]
+    pub fn held(&self) -> usize {
+        self.direction.load(Ordering::Acquire)
+    }
 }
 
 impl Relay {
@@ -290,6 +393,7 @@ impl Relay {
             fifo_priority,
             clock: protocol::clock::MonotonicClock::new(),
             streams: AtomicU64::new(0),
+            held_bytes: Arc::new(AtomicUsize::new(0)),
         })
     }
 
@@ -319,9 +423,12 @@ impl Relay {
         mut sink: Box<dyn release::Sink>,
     ) -> std::io::Result<Direction> {
         let stats = self.registry.direction(name.clone());
+        // Unbounded as a channel, bounded in bytes by the budget every frame reserves.
         let (tx, rx) = std::sync::mpsc::channel();
         let relay = self.clone();
         let thread_stats = stats.clone();
+        let budget = HeldBudget::new(self.held_bytes.clone());
+        let thread_budget = budget.clone();
         std::thread::Builder::new()
             .name("relay-release".into())
             .spawn(move || {
@@ -329,6 +436,7 @@ impl Relay {
                     eprintln!("telehaptic-relay: release thread: {why} not applied");
                 }
                 release::release_loop(&rx, sink.as_mut(), relay.clock, relay.timer, &thread_stats);
+                thread_budget.closed.store(true, Ordering::Release);
             })?;
         Ok(Direction {
             tx,
@@ -336,6 +444,7 @@ impl Relay {
             stats,
             clock: self.clock,
             order: 0,
+            budget,
         })
     }
 }
@@ -349,18 +458,26 @@ pub struct Direction {
     stats: Arc<DirectionStats>,
     clock: protocol::clock::MonotonicClock,
     order: u64,
+    budget: Arc<HeldBudget>,
 }
 
 impl Direction {
-    fn hold(&mut self, release_ns: u64, data: Vec<u8>) -> bool {
+    fn hold(&mut self, release_ns: u64, data: Vec<u8>, bytes: Reservation) -> bool {
         self.order += 1;
         self.tx
             .send(release::Held {
                 release_ns,
                 order: self.order,
                 data,
+                bytes,
             })
             .is_ok()
+    }
+
+    /// Bytes this direction holds for release now.
+    #[must_use]
+    pub fn held_bytes(&self) -> usize {
+        self.budget.held()
     }
 
     /// A datagram arrived (stamped now): lose, duplicate or delay it. Returns false when the
@@ -376,13 +493,16 @@ impl Direction {
                 release_ns,
                 copy_release_ns,
             } => {
-                let alive = self.hold(release_ns, data.to_vec());
-                match copy_release_ns {
-                    Some(at) => alive && self.hold(at, data.to_vec()),
-                    None => alive,
+                let mut alive = true;
+                for at in std::iter::once(release_ns).chain(copy_release_ns) {
+                    match self.budget.try_reserve(data.len()) {
+                        Some(bytes) => alive &= self.hold(at, data.to_vec(), bytes),
+                        None => self.stats.dropped_full(),
+                    }
                 }
+                alive && !self.budget.closed.load(Ordering::Acquire)
             }
-            _ => true,
+            _ => !self.budget.closed.load(Ordering::Acquire),
         }
     }
 
@@ -394,7 +514,18 @@ impl Direction {
         let model = self.model.current();
         let release = model.reliable(now, data.len());
         self.stats.arrived(model, data.len());
-        self.hold(release, data.to_vec())
+        // A full direction: wait (the reader stops reading, so the sender's TCP window
+        // closes) until the release thread has sent enough, or is gone.
+        let bytes = loop {
+            if let Some(bytes) = self.budget.try_reserve(data.len()) {
+                break bytes;
+            }
+            if self.budget.closed.load(Ordering::Acquire) {
+                return false;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        };
+        self.hold(release, data.to_vec(), bytes)
     }
 }
 

@@ -66,6 +66,50 @@ struct RunArgs {
     /// Print every direction's figures to stderr this often (s; 0: never).
     #[arg(long, default_value_t = 0.0)]
     report_every: f64,
+    /// Forget a UDP client heard from in neither direction for this long (s).
+    #[arg(long, default_value_t = udp::DEFAULT_IDLE_EXPIRY.as_secs_f64())]
+    udp_idle_s: f64,
+    /// Started as root: the user to run as once every socket is bound (its `SCHED_FIFO`
+    /// allowance kept through `RLIMIT_RTPRIO`); `root` keeps root. Default: `nobody`, if
+    /// the system has it.
+    #[arg(long)]
+    user: Option<String>,
+}
+
+/// Started as root: becomes `user` (its primary group, no supplementary groups) once the
+/// sockets are bound, first raising `RLIMIT_RTPRIO` to `fifo` so that the release threads
+/// started later may still take `SCHED_FIFO`. Returns what it did, for the log.
+fn drop_privileges(user: Option<&str>, fifo: u8) -> Result<Option<String>> {
+    use nix::unistd::{Gid, Uid, User, setgid, setgroups, setuid};
+    if !Uid::effective().is_root() || user == Some("root") {
+        return Ok(None);
+    }
+    let name = user.unwrap_or("nobody");
+    let Some(account) = User::from_name(name).with_context(|| format!("looking up user {name}"))?
+    else {
+        if user.is_none() {
+            return Ok(Some(
+                "no user `nobody` here: still root (--user names another)".into(),
+            ));
+        }
+        bail!("--user {name}: no such user (give --user root to keep root)");
+    };
+    let user = name;
+    if fifo > 0 {
+        let limit = u64::from(fifo);
+        nix::sys::resource::setrlimit(nix::sys::resource::Resource::RLIMIT_RTPRIO, limit, limit)
+            .context("raising RLIMIT_RTPRIO before dropping root")?;
+    }
+    setgroups(&[] as &[Gid]).context("dropping supplementary groups")?;
+    setgid(account.gid).with_context(|| format!("setgid {}", account.gid))?;
+    setuid(account.uid).with_context(|| format!("setuid {}", account.uid))?;
+    if setuid(Uid::from_raw(0)).is_ok() {
+        bail!("still able to regain root after dropping to {user}");
+    }
+    Ok(Some(format!(
+        "running as {user} (uid {}, gid {})",
+        account.uid, account.gid
+    )))
 }
 
 fn parse_route(s: &str) -> Result<(SocketAddr, SocketAddr), String> {
@@ -106,6 +150,9 @@ fn run(args: &RunArgs) -> Result<()> {
     if !(args.report_every.is_finite() && args.report_every >= 0.0) {
         bail!("--report-every must be a non-negative number of seconds");
     }
+    if !(args.udp_idle_s.is_finite() && args.udp_idle_s > 0.0) {
+        bail!("--udp-idle-s must be a positive number of seconds");
+    }
     let profile = match &args.profile {
         Some(spec) => control::parse_profile(spec)?,
         None => protocol::impair::ImpairmentProfile::default(),
@@ -116,8 +163,13 @@ fn run(args: &RunArgs) -> Result<()> {
     };
     let relay = Relay::new(shared, timer, args.fifo);
     for &(listen, upstream) in &args.udp {
-        let bound = udp::start(&relay, listen, upstream)
-            .with_context(|| format!("UDP route {listen}={upstream}"))?;
+        let bound = udp::start(
+            &relay,
+            listen,
+            upstream,
+            Duration::from_secs_f64(args.udp_idle_s),
+        )
+        .with_context(|| format!("UDP route {listen}={upstream}"))?;
         eprintln!("telehaptic-relay: udp {bound} -> {upstream}");
     }
     for &(listen, upstream) in &args.tcp {
@@ -129,6 +181,9 @@ fn run(args: &RunArgs) -> Result<()> {
         control::serve(&relay, path)
             .with_context(|| format!("control socket {}", path.display()))?;
         eprintln!("telehaptic-relay: control socket {}", path.display());
+    }
+    if let Some(done) = drop_privileges(args.user.as_deref(), args.fifo)? {
+        eprintln!("telehaptic-relay: {done}");
     }
     let (stop, hangup) = (
         Arc::new(AtomicBool::new(false)),

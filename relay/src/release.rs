@@ -44,7 +44,7 @@ impl PreciseTimer {
 }
 
 /// A frame waiting for its release.
-#[derive(Debug, PartialEq, Eq, PartialOrd, Ord)]
+#[derive(Debug)]
 pub struct Held {
     /// When it is due (ns, [`MonotonicClock`]).
     pub release_ns: u64,
@@ -52,6 +52,34 @@ pub struct Held {
     pub order: u64,
     /// Its bytes.
     pub data: Vec<u8>,
+    /// Its share of the direction's held-bytes bound, given back when it is gone.
+    pub bytes: crate::Reservation,
+}
+
+impl Held {
+    fn key(&self) -> (u64, u64) {
+        (self.release_ns, self.order)
+    }
+}
+
+impl PartialEq for Held {
+    fn eq(&self, other: &Self) -> bool {
+        self.key() == other.key()
+    }
+}
+
+impl Eq for Held {}
+
+impl PartialOrd for Held {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for Held {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.key().cmp(&other.key())
+    }
 }
 
 /// Where a direction's frames go.
@@ -218,6 +246,7 @@ mod tests {
                 release_ns: 0,
                 order: u64::from(order),
                 data: vec![order; 2],
+                bytes: crate::Reservation::untracked(),
             })
             .unwrap();
         }
@@ -252,6 +281,7 @@ mod tests {
                 release_ns: start + ms * 1_000_000,
                 order,
                 data: vec![ms as u8],
+                bytes: crate::Reservation::untracked(),
             })
             .unwrap();
         }

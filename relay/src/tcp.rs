@@ -6,7 +6,8 @@
 use std::io::{Read, Write};
 use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
 use std::sync::Arc;
-use std::time::Duration;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
 
 use crate::Relay;
 use crate::release::Sink;
@@ -15,6 +16,21 @@ use crate::release::Sink;
 const READ_BYTES: usize = 64 * 1024;
 /// How long connecting upstream may take.
 const CONNECT_TIMEOUT: Duration = Duration::from_secs(5);
+/// Connections relayed at once (four threads each); further ones are closed at once.
+pub const MAX_CONNECTIONS: usize = 64;
+/// How long a write to a side that does not read may block before the connection is closed:
+/// a stalled consumer holds its direction's bytes ([`crate::MAX_HELD_BYTES_PER_DIRECTION`])
+/// and two threads for this long, not for ever.
+pub const STALLED_WRITE_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// One of [`MAX_CONNECTIONS`], given back when both directions' readers have ended.
+struct Slot(Arc<AtomicUsize>);
+
+impl Drop for Slot {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::AcqRel);
+    }
+}
 
 struct StreamSink(TcpStream);
 
@@ -45,18 +61,34 @@ pub fn start(
     let listener = TcpListener::bind(listen)?;
     let bound = listener.local_addr()?;
     let relay = relay.clone();
+    let active = Arc::new(AtomicUsize::new(0));
     std::thread::Builder::new()
         .name("relay-tcp".into())
         .spawn(move || {
+            let mut last_refusal_said: Option<Instant> = None;
             for client in listener.incoming() {
                 let client = match client {
                     Ok(c) => c,
                     Err(e) => {
                         eprintln!("telehaptic-relay: tcp {bound}: accept failed: {e}");
+                        // EMFILE and friends: do not spin on them.
+                        std::thread::sleep(Duration::from_millis(10));
                         continue;
                     }
                 };
-                if let Err(e) = relay_connection(&relay, client, upstream) {
+                if active.fetch_add(1, Ordering::AcqRel) >= MAX_CONNECTIONS {
+                    active.fetch_sub(1, Ordering::AcqRel);
+                    if last_refusal_said.is_none_or(|t| t.elapsed() > Duration::from_secs(10)) {
+                        eprintln!(
+                            "telehaptic-relay: tcp {bound}: {MAX_CONNECTIONS} connections relayed already; closing new ones"
+                        );
+                        last_refusal_said = Some(Instant::now());
+                    }
+                    drop(client);
+                    continue;
+                }
+                let slot = Arc::new(Slot(active.clone()));
+                if let Err(e) = relay_connection(&relay, client, upstream, &slot) {
                     eprintln!("telehaptic-relay: tcp {bound} -> {upstream}: {e}");
                 }
             }
@@ -68,19 +100,28 @@ fn relay_connection(
     relay: &Arc<Relay>,
     client: TcpStream,
     upstream: SocketAddr,
+    slot: &Arc<Slot>,
 ) -> std::io::Result<()> {
     let peer = client.peer_addr()?;
     let server = TcpStream::connect_timeout(&upstream, CONNECT_TIMEOUT)?;
     for s in [&client, &server] {
         s.set_nodelay(true)?;
+        s.set_write_timeout(Some(STALLED_WRITE_TIMEOUT))?;
     }
     pump(
         relay,
         format!("tcp {peer} -> {upstream}"),
         client.try_clone()?,
         server.try_clone()?,
+        slot.clone(),
     )?;
-    pump(relay, format!("tcp {upstream} -> {peer}"), server, client)
+    pump(
+        relay,
+        format!("tcp {upstream} -> {peer}"),
+        server,
+        client,
+        slot.clone(),
+    )
 }
 
 /// One direction: a thread reading `from`, the release thread writing `to`.
@@ -89,6 +130,7 @@ fn pump(
     name: String,
     mut from: TcpStream,
     to: TcpStream,
+    slot: Arc<Slot>,
 ) -> std::io::Result<()> {
     let closer = to.try_clone()?;
     let mut direction = relay.start_direction(name.clone(), Box::new(StreamSink(to)))?;
@@ -96,6 +138,7 @@ fn pump(
     std::thread::Builder::new()
         .name("relay-tcp-read".into())
         .spawn(move || {
+            let _slot = slot;
             reader.prepare_reader();
             let mut buf = vec![0u8; READ_BYTES];
             loop {

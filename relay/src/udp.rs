@@ -5,14 +5,38 @@
 use std::collections::HashMap;
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
+
+use protocol::clock::Clock;
 
 use crate::Relay;
 use crate::release::Sink;
 
 /// The largest datagram relayed (the UDP maximum).
 const MAX_DATAGRAM: usize = 65_535;
-/// Clients relayed at once; datagrams from further ones are dropped (and said so once).
+/// Clients relayed at once (three threads each); datagrams from further ones are dropped
+/// until an idle client expires.
 pub const MAX_CLIENTS: usize = 64;
+/// A client heard from in neither direction for this long is forgotten, its socket and
+/// threads with it (Zenoh's UDP links send a keep-alive every 2.5 s by default).
+pub const DEFAULT_IDLE_EXPIRY: Duration = Duration::from_secs(30);
+/// How often the relay looks for idle clients, and how long a reply reader waits before
+/// checking whether its client was forgotten.
+const SWEEP: Duration = Duration::from_millis(250);
+
+/// A client being relayed: where it goes, and when it was last heard of.
+struct Client {
+    forward: crate::Direction,
+    last_ns: Arc<AtomicU64>,
+    forgotten: Arc<AtomicBool>,
+}
+
+impl Drop for Client {
+    fn drop(&mut self) {
+        self.forgotten.store(true, Ordering::Release);
+    }
+}
 
 struct SendTo {
     socket: Arc<UdpSocket>,
@@ -38,41 +62,79 @@ pub fn start(
     relay: &Arc<Relay>,
     listen: SocketAddr,
     upstream: SocketAddr,
+    idle_expiry: Duration,
 ) -> std::io::Result<SocketAddr> {
     let socket = Arc::new(UdpSocket::bind(listen)?);
+    socket.set_read_timeout(Some(SWEEP))?;
     let bound = socket.local_addr()?;
     let relay = relay.clone();
     std::thread::Builder::new()
         .name("relay-udp".into())
         .spawn(move || {
             relay.prepare_reader();
-            if let Err(e) = serve(&relay, &socket, upstream) {
+            if let Err(e) = serve(&relay, &socket, upstream, idle_expiry) {
                 eprintln!("telehaptic-relay: udp {bound} -> {upstream} stopped: {e}");
             }
         })?;
     Ok(bound)
 }
 
-fn serve(relay: &Arc<Relay>, listen: &Arc<UdpSocket>, upstream: SocketAddr) -> std::io::Result<()> {
-    let mut clients: HashMap<SocketAddr, crate::Direction> = HashMap::new();
+fn serve(
+    relay: &Arc<Relay>,
+    listen: &Arc<UdpSocket>,
+    upstream: SocketAddr,
+    idle_expiry: Duration,
+) -> std::io::Result<()> {
+    let mut clients: HashMap<SocketAddr, Client> = HashMap::new();
     let mut buf = vec![0u8; MAX_DATAGRAM];
-    let mut warned = false;
+    let (mut refused, mut last_sweep_ns) = (0_u64, relay.clock.now_ns());
+    let idle_ns = idle_expiry.as_nanos() as u64;
     loop {
-        let (n, from) = listen.recv_from(&mut buf)?;
+        let received = match listen.recv_from(&mut buf) {
+            Ok(r) => Some(r),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock
+                        | std::io::ErrorKind::TimedOut
+                        | std::io::ErrorKind::Interrupted
+                        | std::io::ErrorKind::ConnectionRefused
+                ) =>
+            {
+                None
+            }
+            Err(e) => return Err(e),
+        };
+        let now = relay.clock.now_ns();
+        if now.saturating_sub(last_sweep_ns) >= SWEEP.as_nanos() as u64 {
+            last_sweep_ns = now;
+            let before = clients.len();
+            clients.retain(|_, c| now.saturating_sub(c.last_ns.load(Ordering::Acquire)) < idle_ns);
+            if clients.len() < before {
+                eprintln!(
+                    "telehaptic-relay: udp: {} idle clients forgotten, {} relayed",
+                    before - clients.len(),
+                    clients.len()
+                );
+            }
+        }
+        let Some((n, from)) = received else { continue };
         if !clients.contains_key(&from) {
             if clients.len() >= MAX_CLIENTS {
-                if !warned {
+                if refused.is_power_of_two() || refused == 0 {
                     eprintln!(
-                        "telehaptic-relay: more than {MAX_CLIENTS} UDP clients; dropping {from}"
+                        "telehaptic-relay: {MAX_CLIENTS} UDP clients relayed already; dropping datagrams from new ones until one is idle for {idle_expiry:?} ({} so far)",
+                        refused + 1
                     );
-                    warned = true;
                 }
+                refused += 1;
                 continue;
             }
             clients.insert(from, open_client(relay, listen, from, upstream)?);
         }
-        let forward = clients.get_mut(&from).expect("inserted");
-        if !forward.datagram(&buf[..n]) {
+        let client = clients.get_mut(&from).expect("inserted");
+        client.last_ns.store(now, Ordering::Release);
+        if !client.forward.datagram(&buf[..n]) {
             clients.remove(&from);
         }
     }
@@ -84,13 +146,17 @@ fn open_client(
     listen: &Arc<UdpSocket>,
     client: SocketAddr,
     upstream: SocketAddr,
-) -> std::io::Result<crate::Direction> {
+) -> std::io::Result<Client> {
     let any: SocketAddr = if upstream.is_ipv4() {
         "0.0.0.0:0".parse().expect("an address")
     } else {
         "[::]:0".parse().expect("an address")
     };
     let out = Arc::new(UdpSocket::bind(any)?);
+    out.set_read_timeout(Some(SWEEP))?;
+    let last_ns = Arc::new(AtomicU64::new(relay.clock.now_ns()));
+    let forgotten = Arc::new(AtomicBool::new(false));
+    let (heard, gone) = (last_ns.clone(), forgotten.clone());
     let forward = relay.start_direction(
         format!("udp {client} -> {upstream}"),
         Box::new(SendTo {
@@ -111,16 +177,24 @@ fn open_client(
         .spawn(move || {
             reader.prepare_reader();
             let mut buf = vec![0u8; MAX_DATAGRAM];
-            loop {
+            while !gone.load(Ordering::Acquire) {
                 match out.recv_from(&mut buf) {
                     Ok((n, from)) if from == upstream => {
+                        heard.store(reader.clock.now_ns(), Ordering::Release);
                         if !back.datagram(&buf[..n]) {
                             return;
                         }
                     }
                     // Anyone else writing to this socket is not the peer.
                     Ok(_) => {}
-                    Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {}
+                    Err(e)
+                        if matches!(
+                            e.kind(),
+                            std::io::ErrorKind::ConnectionRefused
+                                | std::io::ErrorKind::WouldBlock
+                                | std::io::ErrorKind::TimedOut
+                                | std::io::ErrorKind::Interrupted
+                        ) => {}
                     Err(e) => {
                         eprintln!("telehaptic-relay: udp {upstream} -> {client} stopped: {e}");
                         return;
@@ -128,5 +202,9 @@ fn open_client(
                 }
             }
         })?;
-    Ok(forward)
+    Ok(Client {
+        forward,
+        last_ns,
+        forgotten,
+    })
 }

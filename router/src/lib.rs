@@ -38,6 +38,107 @@ pub enum RouterConfigError {
     /// The file asks for another mode than `router`.
     #[error("mode is {0}: a site router must run in router mode (or leave mode out)")]
     Mode(String),
+    /// The router would run open: plaintext listeners or no access control.
+    #[error(
+        "refusing to run an open router: {}; give --config deploy/zenoh/router.json5 (TLS with mutual authentication and access control), or --insecure-loopback for a test router listening on loopback only",
+        .0.join("; ")
+    )]
+    Open(Vec<String>),
+}
+
+/// Whether a router configured as `config` is closed: every listen endpoint TLS or QUIC with
+/// mutual authentication, and access control enabled. With `insecure_loopback`, plaintext and
+/// no access control are allowed, but only on loopback listen endpoints.
+///
+/// # Errors
+/// [`RouterConfigError::Open`] naming each thing that leaves it open.
+pub fn require_closed(
+    config: &zenoh::Config,
+    insecure_loopback: bool,
+) -> Result<(), RouterConfigError> {
+    let json = |key: &str| {
+        config
+            .get_json(key)
+            .ok()
+            .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok())
+            .unwrap_or_default()
+    };
+    let listen: Vec<String> = match json("listen/endpoints") {
+        serde_json::Value::Array(v) => v
+            .iter()
+            .filter_map(|e| e.as_str().map(str::to_owned))
+            .collect(),
+        // Zenoh's per-mode form, `{ router: [...], peer: [...] }`.
+        serde_json::Value::Object(m) => m
+            .get("router")
+            .and_then(|v| v.as_array())
+            .map(|v| {
+                v.iter()
+                    .filter_map(|e| e.as_str().map(str::to_owned))
+                    .collect()
+            })
+            .unwrap_or_default(),
+        _ => Vec::new(),
+    };
+    let mut open = Vec::new();
+    if insecure_loopback {
+        for endpoint in &listen {
+            if !is_loopback_endpoint(endpoint) {
+                open.push(format!(
+                    "--insecure-loopback allows loopback listeners only, not {endpoint}"
+                ));
+            }
+        }
+        if listen.is_empty() {
+            open.push("--insecure-loopback needs explicit loopback listen endpoints (Zenoh's default listens on every interface)".into());
+        }
+        return if open.is_empty() {
+            Ok(())
+        } else {
+            Err(RouterConfigError::Open(open))
+        };
+    }
+    if listen.is_empty() {
+        open.push(
+            "no listen endpoints configured (Zenoh's default is plaintext tcp/[::]:7447)".into(),
+        );
+    }
+    let plaintext: Vec<&String> = listen
+        .iter()
+        .filter(|e| !(e.starts_with("tls/") || e.starts_with("quic/")))
+        .collect();
+    if !plaintext.is_empty() {
+        open.push(format!(
+            "plaintext listen endpoints {plaintext:?} (TLS missing)"
+        ));
+    }
+    if json("transport/link/tls/enable_mtls") != serde_json::Value::Bool(true) {
+        open.push("transport/link/tls/enable_mtls is not true (clients unauthenticated)".into());
+    }
+    if json("access_control/enabled") != serde_json::Value::Bool(true) {
+        open.push("access_control/enabled is not true (ACL missing)".into());
+    }
+    if open.is_empty() {
+        Ok(())
+    } else {
+        Err(RouterConfigError::Open(open))
+    }
+}
+
+/// `tcp/127.0.0.1:7447`, `udp/[::1]:7447`, `tls/localhost:7447`: a listen endpoint bound to
+/// loopback.
+fn is_loopback_endpoint(endpoint: &str) -> bool {
+    let Some((_, address)) = endpoint.split_once('/') else {
+        return false;
+    };
+    // Endpoint metadata and configuration follow `?` and `#`.
+    let address = address.split(['?', '#']).next().unwrap_or_default();
+    let host = address.rsplit_once(':').map_or(address, |(h, _)| h);
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    host == "localhost"
+        || host
+            .parse::<std::net::IpAddr>()
+            .is_ok_and(|ip| ip.is_loopback())
 }
 
 /// The router's Zenoh configuration: `file` (JSON5; Zenoh's defaults if none), then each
@@ -132,5 +233,60 @@ mod tests {
         let err = router_config(Some(&file), &[]).unwrap_err().to_string();
         assert!(err.contains("site.json5"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    fn repo_router_json5() -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/zenoh/router.json5")
+    }
+
+    #[test]
+    fn only_a_closed_router_runs_unless_told_insecure_loopback() {
+        // Zenoh's defaults: plaintext on every interface, no ACL.
+        let bare = router_config(None, &[]).unwrap();
+        let err = require_closed(&bare, false).unwrap_err().to_string();
+        for named in ["listen endpoints", "enable_mtls", "access_control/enabled"] {
+            assert!(err.contains(named), "{named}: {err}");
+        }
+        assert!(err.contains("TLS missing"), "{err}");
+        let err = require_closed(&bare, true).unwrap_err().to_string();
+        assert!(err.contains("not tcp/[::]:7447"), "{err}");
+        let none = router_config(None, &["listen/endpoints:[]".into()]).unwrap();
+        let err = require_closed(&none, true).unwrap_err().to_string();
+        assert!(err.contains("explicit loopback"), "{err}");
+        // The site file is closed; `--cfg` can open it only together with the flag.
+        let site = repo_router_json5();
+        assert!(require_closed(&router_config(Some(&site), &[]).unwrap(), false).is_ok());
+        let no_acl = router_config(Some(&site), &["access_control/enabled:false".into()]).unwrap();
+        let err = require_closed(&no_acl, false).unwrap_err().to_string();
+        assert!(err.contains("ACL missing"), "{err}");
+        let plain = router_config(
+            Some(&site),
+            &["listen/endpoints:[\"tcp/0.0.0.0:7447\"]".into()],
+        )
+        .unwrap();
+        let err = require_closed(&plain, false).unwrap_err().to_string();
+        assert!(err.contains("TLS missing"), "{err}");
+        assert!(err.contains("--insecure-loopback"), "{err}");
+        // The flag allows plaintext without ACL on loopback, never beyond it.
+        let lo = router_config(
+            None,
+            &["listen/endpoints:[\"tcp/127.0.0.1:7447\",\"udp/[::1]:7447\"]".into()],
+        )
+        .unwrap();
+        assert!(require_closed(&lo, true).is_ok());
+        let wide =
+            router_config(None, &["listen/endpoints:[\"tcp/0.0.0.0:7447\"]".into()]).unwrap();
+        let err = require_closed(&wide, true).unwrap_err().to_string();
+        assert!(err.contains("not tcp/0.0.0.0:7447"), "{err}");
+        for (endpoint, loopback) in [
+            ("tcp/127.0.0.1:7447", true),
+            ("tcp/localhost:7447", true),
+            ("tls/[::1]:7447#iface=lo", true),
+            ("tcp/[::]:7447", false),
+            ("tcp/10.0.0.1:7447", false),
+            ("garbage", false),
+        ] {
+            assert_eq!(is_loopback_endpoint(endpoint), loopback, "{endpoint}");
+        }
     }
 }

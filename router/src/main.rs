@@ -15,7 +15,8 @@ use zenoh::Wait;
     about = "A Zenoh router for a Telehaptic site (router-mode session; TLS and access control from its JSON5 configuration)."
 )]
 struct Args {
-    /// Zenoh JSON5 configuration (`deploy/zenoh/router-*.json5`); Zenoh's defaults if none.
+    /// Zenoh JSON5 configuration (`deploy/zenoh/router.json5`); Zenoh's defaults if none, which
+    /// run only with `--insecure-loopback` and loopback `--cfg listen/endpoints`.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Override one setting, `KEY:VALUE` with a JSON5 value (repeatable), as `zenohd --cfg`:
@@ -25,6 +26,11 @@ struct Args {
     /// Check the configuration and exit without opening the session.
     #[arg(long)]
     check: bool,
+    /// Allow plaintext listeners and no access control, on loopback listen endpoints only
+    /// (tests and a one-host lab). Without it the router refuses to start unless every
+    /// listener is TLS with mutual authentication and access control is enabled.
+    #[arg(long)]
+    insecure_loopback: bool,
 }
 
 #[allow(unsafe_code)]
@@ -39,6 +45,13 @@ fn main() -> Result<()> {
     let args = Args::parse();
     let config = telehaptic_router::router_config(args.config.as_deref(), &args.overrides)
         .context("router configuration refused")?;
+    telehaptic_router::require_closed(&config, args.insecure_loopback)
+        .context("router configuration refused")?;
+    if args.insecure_loopback {
+        eprintln!(
+            "telehaptic-router: --insecure-loopback: plaintext and no access control allowed on loopback"
+        );
+    }
     if args.check {
         println!("configuration ok");
         return Ok(());

@@ -210,8 +210,19 @@ fn a_killed_master_leaves_a_readable_recording_and_a_restarted_one_rejoins_witho
         .iter()
         .position(|(to, reason)| to == "safe_hold" && reason.as_deref() == Some("watchdog_expired"))
         .unwrap_or_else(|| panic!("the slave held when the master died: {t:?}"));
+    // After the hold it re-aligns and engages again. A stall of the loaded machine may add
+    // watchdog holds in between (seen in CI: aligning, hold, aligning, engaged); each one is
+    // again followed by re-alignment.
     assert_eq!(t[hold + 1].0, "aligning", "{t:?}");
-    assert_eq!(t[hold + 2].0, "engaged", "{t:?}");
+    assert!(
+        t[hold + 1..].iter().any(|(to, _)| to == "engaged"),
+        "the slave engaged the new master: {t:?}"
+    );
+    for w in t.windows(2) {
+        if w[0].0 == "safe_hold" {
+            assert_eq!(w[1].0, "aligning", "a hold ends in re-alignment: {t:?}");
+        }
+    }
     assert!(!t.iter().any(|(to, _)| to == "faulted"), "{t:?}");
     let speed = peak_speed_m_s(&r);
     assert!(

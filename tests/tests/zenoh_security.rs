@@ -355,3 +355,50 @@ fn the_acl_holds_each_role_to_its_own_keys() {
         "what the slave was commanded"
     );
 }
+
+/// A router with no configuration would listen in plaintext on every interface with no access
+/// control: it refuses to start and says which of TLS and the ACL is missing; `--cfg` cannot
+/// switch the site file's ACL off; `--insecure-loopback` allows an open router on loopback
+/// only.
+#[test]
+fn the_router_refuses_to_run_open_unless_told_insecure_loopback() {
+    let router = telehaptic_tests::workspace_binary("telehaptic-router", "telehaptic-router");
+    let run = |args: &[&str]| {
+        std::process::Command::new(&router)
+            .args(args)
+            .arg("--check")
+            .output()
+            .expect("telehaptic-router")
+    };
+    let bare = run(&[]);
+    let err = String::from_utf8_lossy(&bare.stderr);
+    assert!(!bare.status.success(), "{err}");
+    assert!(
+        err.contains("TLS missing") || err.contains("no listen endpoints"),
+        "{err}"
+    );
+    assert!(err.contains("ACL missing"), "{err}");
+    let site = deploy("zenoh/router.json5");
+    let site = site.to_str().unwrap();
+    let no_acl = run(&["--config", site, "--cfg", "access_control/enabled:false"]);
+    let err = String::from_utf8_lossy(&no_acl.stderr);
+    assert!(!no_acl.status.success(), "{err}");
+    assert!(err.contains("ACL missing"), "{err}");
+    assert!(
+        run(&["--config", site]).status.success(),
+        "the site file is closed"
+    );
+    let lo = [
+        "--insecure-loopback",
+        "--cfg",
+        "listen/endpoints:[\"tcp/127.0.0.1:7999\"]",
+    ];
+    assert!(run(&lo).status.success());
+    let wide = run(&[
+        "--insecure-loopback",
+        "--cfg",
+        "listen/endpoints:[\"tcp/0.0.0.0:7999\"]",
+    ]);
+    assert!(!wide.status.success());
+    assert!(String::from_utf8_lossy(&wide.stderr).contains("loopback listeners only"));
+}
