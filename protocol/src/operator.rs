@@ -56,6 +56,7 @@ const MAC_BYTES: usize = 32;
 const CONTEXT: &[u8] = b"telehaptic operator command v1\0";
 
 /// A site's operator key.
+#[derive(Clone)]
 pub struct OperatorKey(hmac::Key);
 
 impl std::fmt::Debug for OperatorKey {
@@ -215,6 +216,60 @@ impl OperatorKey {
         out.extend_from_slice(tag.as_ref());
         Ok(out)
     }
+}
+
+/// Domain separation for the recordings replies' tags (never a command's MAC).
+const REPLY_CONTEXT: &[u8] = b"telehaptic recordings reply v1\0";
+/// A recordings reply tag's length (bytes).
+pub const REPLY_TAG_BYTES: usize = MAC_BYTES;
+/// The longest nonce a recordings query carries (bytes of hex).
+pub const MAX_NONCE_CHARS: usize = 64;
+
+impl OperatorKey {
+    /// The tag a station puts on its recordings reply on `reply_key` to a query that carried
+    /// `nonce`: HMAC-SHA256 over the reply key, the nonce and the payload, so that only a
+    /// holder of the site's key can answer for a station, and an old answer cannot be
+    /// replayed to a new query (`protocol::recordings`).
+    #[must_use]
+    pub fn tag_reply(&self, reply_key: &str, nonce: &str, payload: &[u8]) -> [u8; REPLY_TAG_BYTES] {
+        let mut ctx = hmac::Context::with_key(&self.0);
+        for part in [
+            REPLY_CONTEXT,
+            reply_key.as_bytes(),
+            b"\0",
+            nonce.as_bytes(),
+            b"\0",
+            payload,
+        ] {
+            ctx.update(part);
+        }
+        let mut tag = [0u8; REPLY_TAG_BYTES];
+        tag.copy_from_slice(ctx.sign().as_ref());
+        tag
+    }
+
+    /// Whether `tag` is this key's tag of the reply (compared in constant time).
+    #[must_use]
+    pub fn verify_reply(&self, reply_key: &str, nonce: &str, payload: &[u8], tag: &[u8]) -> bool {
+        let expected = self.tag_reply(reply_key, nonce, payload);
+        tag.len() == expected.len()
+            && expected
+                .iter()
+                .zip(tag)
+                .fold(0_u8, |acc, (a, b)| acc | (a ^ b))
+                == 0
+    }
+}
+
+/// A fresh random nonce for a recordings query (16 bytes as hex).
+///
+/// # Errors
+/// The system has no randomness.
+pub fn reply_nonce() -> Result<String, CommandError> {
+    let mut bytes = [0u8; 16];
+    ring::rand::SecureRandom::fill(&ring::rand::SystemRandom::new(), &mut bytes)
+        .map_err(|_| CommandError::Malformed("no system randomness"))?;
+    Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
 }
 
 fn signed_bytes(station_key: &str, body: &[u8]) -> Vec<u8> {
@@ -392,6 +447,32 @@ pub fn default_key_path() -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_reply_tag_binds_the_key_expression_the_nonce_and_the_payload() {
+        let key = OperatorKey::from_bytes(&[7; KEY_BYTES]);
+        let other = OperatorKey::from_bytes(&[8; KEY_BYTES]);
+        let at = "telehaptic/t1/slave/recordings/index";
+        let tag = key.tag_reply(at, "00ff", b"{}");
+        assert!(key.verify_reply(at, "00ff", b"{}", &tag));
+        assert!(
+            !other.verify_reply(at, "00ff", b"{}", &tag),
+            "another site's key"
+        );
+        assert!(!key.verify_reply("telehaptic/t1/master/recordings/index", "00ff", b"{}", &tag));
+        assert!(
+            !key.verify_reply(at, "00fe", b"{}", &tag),
+            "a replayed answer"
+        );
+        assert!(
+            !key.verify_reply(at, "00ff", b"{ }", &tag),
+            "another payload"
+        );
+        assert!(!key.verify_reply(at, "00ff", b"{}", &tag[..31]));
+        let (a, b) = (reply_nonce().unwrap(), reply_nonce().unwrap());
+        assert_eq!(a.len(), 32);
+        assert_ne!(a, b);
+    }
     use crate::message::ControlCommand;
 
     const STATION: &str = "telehaptic/t1/slave/command";

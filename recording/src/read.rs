@@ -51,7 +51,53 @@ pub fn read_recording(path: &Path) -> Result<Recording, RecordingError> {
 /// Every MCAP file's first eight bytes.
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
-/// Reads a recording held in memory (one fetched from another host).
+/// The bytes reading `bytes` would decode: every chunk's declared uncompressed size plus
+/// the file itself (records outside chunks). The MCAP reader stops decompressing a chunk at
+/// its declared size, so this bounds what reading allocates, before anything is decompressed.
+///
+/// # Errors
+/// Not MCAP.
+pub fn decoded_bytes(bytes: &[u8]) -> Result<u64, String> {
+    if !bytes.starts_with(MAGIC) {
+        return Err("not an MCAP file (no MCAP magic at the start)".into());
+    }
+    let reader = mcap::read::LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())
+        .map_err(|e| format!("not an MCAP file: {e}"))?;
+    let mut total = bytes.len() as u64;
+    for record in reader {
+        match record {
+            Ok(mcap::records::Record::Chunk { header, .. }) => {
+                total = total.saturating_add(header.uncompressed_size);
+            }
+            Ok(_) => {}
+            // An unfinished file ends in a partial record: what came before is what is read.
+            Err(_) => break,
+        }
+    }
+    Ok(total)
+}
+
+/// Reads a recording held in memory (one fetched from another host), refusing one that would
+/// decode to more than `max_decoded_bytes` ([`decoded_bytes`]: a zstd bomb is refused before
+/// it is decompressed).
+///
+/// # Errors
+/// Not MCAP, too large decoded, or a message that is not JSON (the reason as text).
+pub fn read_recording_bytes_bounded(
+    bytes: &[u8],
+    max_decoded_bytes: u64,
+) -> Result<Recording, String> {
+    let decoded = decoded_bytes(bytes)?;
+    if decoded > max_decoded_bytes {
+        return Err(format!(
+            "it would decode to {decoded} bytes, over the limit of {max_decoded_bytes} (its chunks declare that much uncompressed data)"
+        ));
+    }
+    read_recording_bytes(bytes)
+}
+
+/// Reads a recording held in memory (one fetched from another host; see
+/// [`read_recording_bytes_bounded`] for one that is not trusted).
 ///
 /// # Errors
 /// Not MCAP, or a message that is not JSON (the reason as text).

@@ -6,6 +6,15 @@
 //! Every query is bounded: the index lists at most `MAX_INDEX_ENTRIES`, an info reads the
 //! first [`METADATA_PREFIX_BYTES`] of a file, a chunk reads `CHUNK_BYTES`. Names are validated
 //! before any path is built, so nothing outside the directory can be reached.
+//!
+//! Queries never hold up the samples that share the session: Zenoh's callback only hands a
+//! query to the answering thread through a queue of [`QUEUE_QUERIES`], and when that is full
+//! it answers 503 at once instead of blocking (Zenoh's default FIFO handler blocks the
+//! callback, and with it every sample behind it). The thread reads at most
+//! [`ServeLimits::bytes_per_s`] from disk a second, so no client, however fast, and no file,
+//! however large, costs the station more. Every reply carries the site key's tag over its key,
+//! the query's nonce and its payload (`protocol::recordings`), so that a client can tell this
+//! station's answer from anyone else's.
 
 use std::fs::File;
 use std::io::{Read, Seek, SeekFrom};
@@ -17,6 +26,7 @@ use std::time::{Duration, UNIX_EPOCH};
 
 use protocol::Role;
 use protocol::keyexpr::{PREFIX, TrialName};
+use protocol::operator::{MAX_NONCE_CHARS, OperatorKey};
 use protocol::recordings::{
     CHUNK_BYTES, MAX_INDEX_ENTRIES, RECORDING_EXTENSION, RecordingEntry, RecordingFault,
     RecordingIndex, RecordingInfo, RecordingName, RecordingRequest, chunk_count,
@@ -27,6 +37,54 @@ use crate::read::read_metadata_prefix;
 
 /// How much of a file an info request reads for its metadata records (they are written first).
 pub const METADATA_PREFIX_BYTES: u64 = 1 << 20;
+/// Queries waiting for the answering thread; beyond it they are answered 503 at once.
+pub const QUEUE_QUERIES: usize = 8;
+
+/// How much serving may cost the station.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ServeLimits {
+    /// File bytes read (and sent) a second at most, averaged over a second.
+    pub bytes_per_s: f64,
+}
+
+impl Default for ServeLimits {
+    /// 8 MiB/s: a 100 MB recording downloads in 12 s.
+    fn default() -> Self {
+        Self {
+            bytes_per_s: 8.0 * 1024.0 * 1024.0,
+        }
+    }
+}
+
+/// A token bucket of file bytes: what the answering thread may read before it waits.
+#[derive(Debug)]
+struct ByteBudget {
+    per_s: f64,
+    tokens: f64,
+    at: std::time::Instant,
+}
+
+impl ByteBudget {
+    fn new(per_s: f64) -> Self {
+        Self {
+            per_s,
+            tokens: per_s,
+            at: std::time::Instant::now(),
+        }
+    }
+
+    /// Waits (on the answering thread) until `bytes` may be read.
+    fn spend(&mut self, bytes: u64) {
+        let now = std::time::Instant::now();
+        self.tokens =
+            (self.tokens + now.duration_since(self.at).as_secs_f64() * self.per_s).min(self.per_s);
+        self.at = now;
+        self.tokens -= bytes as f64;
+        if self.tokens < 0.0 {
+            std::thread::sleep(Duration::from_secs_f64(-self.tokens / self.per_s));
+        }
+    }
+}
 
 /// Every MCAP file's last eight bytes once its footer is written.
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";
@@ -53,6 +111,9 @@ pub enum ServeError {
     /// A file operation failed.
     #[error("{0}: {1}")]
     Io(PathBuf, #[source] std::io::Error),
+    /// The query carried no nonce, or one that is not up to 64 hex digits.
+    #[error("a recordings query carries a nonce, `n=<hex>` (up to 64 digits), for its reply's tag")]
+    Nonce,
 }
 
 /// A reply: a JSON document or raw chunk bytes.
@@ -218,7 +279,8 @@ impl std::fmt::Debug for RecordingsServer {
 
 impl RecordingsServer {
     /// Declares `telehaptic/<trial>/<role>/recordings/**` on `session` and answers it from
-    /// `dir` on a thread named `<role>-recordings`.
+    /// `dir` on a thread named `<role>-recordings`, tagging every reply with `key` (the site's
+    /// operator key), within `limits`.
     ///
     /// # Errors
     /// The queryable cannot be declared or the thread cannot start.
@@ -227,10 +289,26 @@ impl RecordingsServer {
         trial: &TrialName,
         role: Role,
         dir: &Path,
+        key: OperatorKey,
+        limits: ServeLimits,
     ) -> Result<Self, String> {
         let base = format!("{PREFIX}/{trial}/{}/recordings", role.as_str());
+        let (tx, rx) = std::sync::mpsc::sync_channel::<zenoh::query::Query>(QUEUE_QUERIES);
         let queryable = session
             .declare_queryable(format!("{base}/**"))
+            .callback(move |query| {
+                if let Err(std::sync::mpsc::TrySendError::Full(query)) = tx.try_send(query) {
+                    // Answered here, not queued: the thread is behind.
+                    let _ = query
+                        .reply_err(to_json(&RecordingFault {
+                            code: 503,
+                            error: format!(
+                                "the station is answering {QUEUE_QUERIES} recordings queries already; retry shortly"
+                            ),
+                        }))
+                        .wait();
+                }
+            })
             .wait()
             .map_err(|e| format!("declaring the recordings queryable: {e}"))?;
         let files = RecordingsDir::new(dir.to_owned());
@@ -239,11 +317,13 @@ impl RecordingsServer {
         let thread = std::thread::Builder::new()
             .name(format!("{}-recordings", role.as_str()))
             .spawn(move || {
+                let _queryable = queryable;
+                let mut budget = ByteBudget::new(limits.bytes_per_s);
                 while !stopping.load(Ordering::Relaxed) {
-                    match queryable.recv_timeout(Duration::from_millis(100)) {
-                        Ok(Some(query)) => answer(&files, &base, &query),
-                        Ok(None) => {}
-                        Err(_) => return,
+                    match rx.recv_timeout(Duration::from_millis(100)) {
+                        Ok(query) => answer(&files, &base, &key, &mut budget, &query),
+                        Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+                        Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return,
                     }
                 }
             })
@@ -267,7 +347,7 @@ impl Drop for RecordingsServer {
 /// The error reply's payload for `e`.
 fn fault(e: &ServeError) -> String {
     let code = match e {
-        ServeError::Request(_) => 400,
+        ServeError::Request(_) | ServeError::Nonce => 400,
         ServeError::NotFound(_) => 404,
         ServeError::ChunkRange { .. } => 416,
         ServeError::Io(..) => 500,
@@ -278,11 +358,25 @@ fn fault(e: &ServeError) -> String {
     })
 }
 
+/// The nonce a query carries (`n=<hex>`), validated.
+fn nonce(query: &zenoh::query::Query) -> Option<String> {
+    let n = query.parameters().get("n")?;
+    (!n.is_empty() && n.len() <= MAX_NONCE_CHARS && n.bytes().all(|b| b.is_ascii_hexdigit()))
+        .then(|| n.to_owned())
+}
+
 /// Answers one query on the key `<base>/<suffix>` (the reply's key is concrete: this
-/// station's, whatever wildcards the query used).
-fn answer(files: &RecordingsDir, base: &str, query: &zenoh::query::Query) {
-    let key = query.key_expr().as_str();
-    let Some(suffix) = key.split_once("/recordings/").map(|(_, s)| s) else {
+/// station's, whatever wildcards the query used), tagged with `key` over the reply key, the
+/// query's nonce and the payload.
+fn answer(
+    files: &RecordingsDir,
+    base: &str,
+    key: &OperatorKey,
+    budget: &mut ByteBudget,
+    query: &zenoh::query::Query,
+) {
+    let key_expr = query.key_expr().as_str();
+    let Some(suffix) = key_expr.split_once("/recordings/").map(|(_, s)| s) else {
         return;
     };
     let request = match RecordingRequest::parse(suffix) {
@@ -295,14 +389,31 @@ fn answer(files: &RecordingsDir, base: &str, query: &zenoh::query::Query) {
             return;
         }
     };
-    let reply_key = format!("{base}/{}", request.key_suffix());
-    let sent = match files.answer(&request) {
-        Ok(Reply::Json(text)) => query.reply(reply_key, text).wait(),
-        Ok(Reply::Bytes(bytes)) => query.reply(reply_key, bytes).wait(),
-        Err(e) => query.reply_err(fault(&e)).wait(),
+    let Some(nonce) = nonce(query) else {
+        let _ = query.reply_err(fault(&ServeError::Nonce)).wait();
+        return;
     };
+    budget.spend(match &request {
+        RecordingRequest::Chunk(..) => CHUNK_BYTES,
+        RecordingRequest::Info(_) => METADATA_PREFIX_BYTES,
+        RecordingRequest::Index => 4096,
+    });
+    let reply_key = format!("{base}/{}", request.key_suffix());
+    let payload = match files.answer(&request) {
+        Ok(Reply::Json(text)) => text.into_bytes(),
+        Ok(Reply::Bytes(bytes)) => bytes,
+        Err(e) => {
+            let _ = query.reply_err(fault(&e)).wait();
+            return;
+        }
+    };
+    let tag = key.tag_reply(&reply_key, &nonce, &payload);
+    let sent = query
+        .reply(reply_key, payload)
+        .attachment(tag.to_vec())
+        .wait();
     if let Err(e) = sent {
-        tracing::debug!(key, error = %e, "recordings reply not sent");
+        tracing::debug!(key = key_expr, error = %e, "recordings reply not sent");
     }
 }
 

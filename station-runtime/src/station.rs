@@ -117,6 +117,14 @@ pub struct RecordingConfig {
     /// The directory (created if missing); `recordings` in the working directory by default.
     #[serde(default = "default_record_dir")]
     pub dir: PathBuf,
+    /// Bytes a second the station reads from disk at most to answer recordings queries
+    /// (`recording::serve`; default 8 MiB/s).
+    #[serde(default = "default_serve_bytes_per_s")]
+    pub serve_bytes_per_s: f64,
+}
+
+fn default_serve_bytes_per_s() -> f64 {
+    recording::serve::ServeLimits::default().bytes_per_s
 }
 
 fn default_true() -> bool {
@@ -132,6 +140,7 @@ impl Default for RecordingConfig {
         Self {
             enabled: true,
             dir: default_record_dir(),
+            serve_bytes_per_s: default_serve_bytes_per_s(),
         }
     }
 }
@@ -339,6 +348,30 @@ fn recording_target(
     Ok(Some(target))
 }
 
+/// The key the station tags its recordings replies with (its site's operator key, which
+/// web-status holds too) and what serving them may cost.
+fn recordings_serving(
+    config: &StationConfig,
+) -> Result<(
+    protocol::operator::OperatorKey,
+    recording::serve::ServeLimits,
+)> {
+    let path = config
+        .operator
+        .key_file
+        .clone()
+        .unwrap_or_else(protocol::operator::default_key_path);
+    let key = protocol::operator::OperatorKey::read_or_create(&path)
+        .context("the operator key the recordings replies are tagged with ([operator] key_file)")?;
+    let per_s = config.recording.serve_bytes_per_s;
+    if !(per_s.is_finite() && per_s >= 65_536.0) {
+        anyhow::bail!(
+            "[recording] serve_bytes_per_s = {per_s}: must be at least 65536 (one chunk in 4 s)"
+        );
+    }
+    Ok((key, recording::serve::ServeLimits { bytes_per_s: per_s }))
+}
+
 /// Where this run records, with the metadata every recording has (trial name and role plus
 /// `trial` entries, resolved config, versions, clocks); `None` when it does not record.
 fn new_recording(
@@ -493,6 +526,7 @@ pub fn run_station(role: Role, args: &StationArgs) -> Result<LiveSummary> {
     let served_dir = recording
         .as_ref()
         .and_then(|r| r.path.parent().map(std::path::Path::to_path_buf));
+    let (serve_key, serve_limits) = recordings_serving(&config)?;
     let open = move || {
         let link = ZenohLink::open(&zenoh, &trial, wire_role(role))
             .map_err(|e| format!("zenoh session: {e}"))?;
@@ -502,6 +536,8 @@ pub fn run_station(role: Role, args: &StationArgs) -> Result<LiveSummary> {
                 &trial,
                 wire_role(role),
                 &dir,
+                serve_key.clone(),
+                serve_limits,
             )?),
             None => None,
         };
@@ -593,8 +629,16 @@ pub fn run_palpation(role: Role, args: &StationArgs) -> Result<PalpationSummary>
         Some(dir) if !args.virtual_time => {
             let link = ZenohLink::open(&config.zenoh_for(role), &trial_name, wire_role(role))
                 .context("opening Zenoh to serve the recordings")?;
-            let server = RecordingsServer::start(link.session(), &trial_name, wire_role(role), dir)
-                .map_err(anyhow::Error::msg)?;
+            let (key, limits) = recordings_serving(&config)?;
+            let server = RecordingsServer::start(
+                link.session(),
+                &trial_name,
+                wire_role(role),
+                dir,
+                key,
+                limits,
+            )
+            .map_err(anyhow::Error::msg)?;
             Some(ServingLink {
                 link,
                 _recordings: Some(server),

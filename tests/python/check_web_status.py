@@ -106,10 +106,10 @@ def main():
             samples[f"{s.name}{{{labels}}}"] = s.value
     out["metrics"] = {"code": code, "content_type": content_type, "samples": samples}
 
-    # Recordings, over Zenoh from the stations' own directories.
-    code, _, body = get(base, "/api/recordings")
+    # Recordings, over Zenoh from the stations' own directories (the token is needed).
+    code, _, body = request(base, "/api/recordings", token)
     out["recordings"] = {"code": code, "list": json.loads(body) if code == 200 else body}
-    code, _, body = get(base, f"/api/recordings/{recording_id}")
+    code, _, body = request(base, f"/api/recordings/{recording_id}", token)
     out["recording"] = {"code": code, "body": json.loads(body) if code == 200 else body}
     start = time.monotonic()
     code, content_type, data = request(base, f"/api/recordings/{recording_id}/download", token, raw=True)
@@ -122,9 +122,9 @@ def main():
     lines = text.splitlines() if code == 200 else []
     out["csv"] = {"code": code, "content_type": content_type, "rows": max(len(lines) - 1, 0),
                   "header": lines[0].split(",") if lines else []}
-    code, _, body = get(base, f"/api/recordings/{recording_id}/summary")
+    code, _, body = request(base, f"/api/recordings/{recording_id}/summary", token)
     out["summary"] = {"code": code, "body": json.loads(body) if code == 200 else body}
-    code, content_type, svg = get(base, f"/api/recordings/{recording_id}/summary.svg")
+    code, content_type, svg = request(base, f"/api/recordings/{recording_id}/summary.svg", token)
     out["svg"] = {"code": code, "content_type": content_type, "polylines": svg.count("<polyline")}
 
     # What must be refused.
@@ -133,8 +133,11 @@ def main():
         "estop_without_token": request(base, f"/api/stations/{slave}/estop", method="POST", body=b"")[0],
         "estop_wrong_token": request(base, f"/api/stations/{slave}/estop", "wrong-token-0123456789", "POST", b"")[0],
         "download_without_token": get(base, f"/api/recordings/{recording_id}/download")[0],
+        "list_without_token": get(base, "/api/recordings")[0],
+        "info_without_token": get(base, f"/api/recordings/{recording_id}")[0],
+        "summary_without_token": get(base, f"/api/recordings/{recording_id}/summary")[0],
         "csv_without_token": get(base, f"/api/recordings/{recording_id}/csv")[0],
-        "traversal": get(base, "/api/recordings/..%2F..%2Fetc%2Fpasswd")[0],
+        "traversal": request(base, "/api/recordings/..%2F..%2Fetc%2Fpasswd", token)[0],
         "traversal_download": request(base, "/api/recordings/x.slave..%2F..%2Fetc/download", token)[0],
         "megabyte_body": oversized_post(base, f"/api/stations/{slave}/estop", token, 1 << 20),
     }

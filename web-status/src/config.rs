@@ -81,6 +81,12 @@ pub struct AuthConfig {
     /// Require the token for the read-only status routes too (default: open).
     #[serde(default)]
     pub protect_status: bool,
+    /// Open the read-only recordings routes (list, info, summary, plot) without the token,
+    /// for a lab that wants it (default: closed; trial recordings are patient-trial data).
+    /// Without the token, a recording's metadata leaves out its configuration and paths;
+    /// download and CSV always need the token.
+    #[serde(default)]
+    pub open_recordings: bool,
 }
 
 impl AuthConfig {
@@ -134,6 +140,41 @@ pub struct LimitsConfig {
     /// Largest recording exported to CSV or summarised (those read it whole; bytes).
     #[serde(default = "default_export_bytes")]
     pub export_bytes: u64,
+    /// The most a recording exported or summarised may decode to (bytes): its chunks'
+    /// declared uncompressed sizes, checked before anything is decompressed.
+    #[serde(default = "default_export_decoded_bytes")]
+    pub export_decoded_bytes: u64,
+    /// Requests per second per client on the recordings list and info routes (each one a
+    /// query a station answers from its disk).
+    #[serde(default = "default_recordings_per_s")]
+    pub recordings_per_s: f64,
+    /// HTTP connections open at once; beyond it new ones are closed at once. The service
+    /// raises its open-file limit to fit.
+    #[serde(default = "default_max_connections")]
+    pub max_connections: usize,
+    /// How long a connection may take to send a request's headers, and may sit idle between
+    /// requests (s).
+    #[serde(default = "default_header_timeout_s")]
+    pub header_timeout_s: f64,
+    /// How long a request's body may take to arrive (s).
+    #[serde(default = "default_request_timeout_s")]
+    pub request_timeout_s: f64,
+}
+
+fn default_export_decoded_bytes() -> u64 {
+    512 << 20
+}
+fn default_recordings_per_s() -> f64 {
+    20.0
+}
+fn default_max_connections() -> usize {
+    4096
+}
+fn default_header_timeout_s() -> f64 {
+    10.0
+}
+fn default_request_timeout_s() -> f64 {
+    30.0
 }
 
 fn default_body_bytes() -> usize {
@@ -160,6 +201,11 @@ impl Default for LimitsConfig {
             heavy_per_s: default_heavy_per_s(),
             query_timeout_s: default_query_timeout_s(),
             export_bytes: default_export_bytes(),
+            export_decoded_bytes: default_export_decoded_bytes(),
+            recordings_per_s: default_recordings_per_s(),
+            max_connections: default_max_connections(),
+            header_timeout_s: default_header_timeout_s(),
+            request_timeout_s: default_request_timeout_s(),
         }
     }
 }
@@ -292,6 +338,15 @@ impl WebStatusConfig {
         positive("limits.status_per_s", self.limits.status_per_s)?;
         positive("limits.heavy_per_s", self.limits.heavy_per_s)?;
         positive("limits.query_timeout_s", self.limits.query_timeout_s)?;
+        positive("limits.recordings_per_s", self.limits.recordings_per_s)?;
+        positive("limits.header_timeout_s", self.limits.header_timeout_s)?;
+        positive("limits.request_timeout_s", self.limits.request_timeout_s)?;
+        if self.limits.max_connections == 0 {
+            return Err(ConfigError::Invalid {
+                field: "limits.max_connections",
+                reason: "must be at least 1".into(),
+            });
+        }
         if self.limits.body_bytes == 0 {
             return Err(ConfigError::Invalid {
                 field: "limits.body_bytes",
@@ -368,7 +423,7 @@ mod tests {
         std::fs::write(&file, "  file-token-0123456789\n").unwrap();
         let auth = AuthConfig {
             token_file: Some(file),
-            protect_status: false,
+            ..AuthConfig::default()
         };
         assert_eq!(
             auth.token(None).unwrap().as_deref(),
@@ -385,7 +440,7 @@ mod tests {
         assert_eq!(AuthConfig::default().token(None).unwrap(), None);
         let missing = AuthConfig {
             token_file: Some(dir.path().join("absent")),
-            protect_status: false,
+            ..AuthConfig::default()
         };
         assert!(
             missing

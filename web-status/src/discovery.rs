@@ -57,6 +57,10 @@ fn lock(registry: &Mutex<Registry>) -> std::sync::MutexGuard<'_, Registry> {
     registry.lock().unwrap_or_else(PoisonError::into_inner)
 }
 
+fn payload_len(sample: &zenoh::sample::Sample) -> usize {
+    sample.payload().len()
+}
+
 /// A status document as received, parsed and bounded.
 fn parse_status(payload: &[u8]) -> Option<StationStatus> {
     if payload.len() > MAX_STATUS_BYTES {
@@ -80,14 +84,26 @@ pub async fn start(config: &ZenohConfig, state: &AppState) -> Result<Discovery, 
         .declare_subscriber(StationKey::all_status())
         .callback(move |sample| {
             let (now, wall) = (Instant::now(), SystemTime::now());
+            // The station is the one the key names; the body must agree.
+            let key = sample
+                .key_expr()
+                .as_str()
+                .parse::<StationKey>()
+                .ok()
+                .filter(|k| k.stream == protocol::keyexpr::Stream::Status)
+                .and_then(|k| StationId::new(k.trial.as_str(), k.role).ok());
+            // Parsed (bounded, off the lock) before the registry is taken.
+            let status = (payload_len(&sample) <= MAX_STATUS_BYTES)
+                .then(|| parse_status(&sample.payload().to_bytes()))
+                .flatten();
             let mut r = lock(&registry);
-            match parse_status(&sample.payload().to_bytes()) {
-                Some(status) => {
-                    if let Err(e) = r.on_status(now, wall, status) {
+            match (key, status) {
+                (Some(key), Some(status)) => {
+                    if let Err(e) = r.on_status(now, wall, &key, status) {
                         tracing::debug!(key = %sample.key_expr(), error = %e, "status dropped");
                     }
                 }
-                None => r.on_malformed(),
+                _ => r.on_malformed(),
             }
         })
         .await

@@ -150,6 +150,15 @@ pub struct AppState {
     command_seq: Arc<AtomicU32>,
     /// The operator key commands are signed with, and the origin they name.
     operator: Option<Arc<(protocol::operator::OperatorKey, String)>>,
+    /// Refuse a `Host` that is not loopback (set while listening on loopback only).
+    pub loopback_hosts_only: bool,
+    /// Recordings answers refused for want of this site's tag.
+    pub recording_replies_refused: Arc<AtomicU64>,
+    /// The most a recording fetched for an export may decode to (bytes; a zstd bomb is
+    /// refused before it is decompressed).
+    pub export_decoded_bytes: u64,
+    /// Event streams open per client.
+    pub(crate) live_clients: Arc<Mutex<std::collections::HashMap<std::net::IpAddr, usize>>>,
 }
 
 impl AppState {
@@ -168,7 +177,19 @@ impl AppState {
             exports: Arc::new(tokio::sync::Semaphore::new(1)),
             command_seq: Arc::new(AtomicU32::new(0)),
             operator: None,
+            loopback_hosts_only: false,
+            recording_replies_refused: Arc::new(AtomicU64::new(0)),
+            export_decoded_bytes: 512 << 20,
+            live_clients: Arc::new(Mutex::new(std::collections::HashMap::new())),
         }
+    }
+
+    /// The same, refusing requests whose `Host` is not this machine's loopback (for a
+    /// service listening on loopback only: DNS rebinding).
+    #[must_use]
+    pub fn with_loopback_hosts_only(mut self, only: bool) -> Self {
+        self.loopback_hosts_only = only;
+        self
     }
 
     /// The same, signing operator commands with `key` as `origin` ([`protocol::operator`]);
@@ -179,11 +200,17 @@ impl AppState {
         self
     }
 
-    /// The same with the query timeout and the export bound.
+    /// The same with the query timeout and the export bounds (file bytes, decoded bytes).
     #[must_use]
-    pub fn with_limits(mut self, query_timeout: Duration, export_bytes: u64) -> Self {
+    pub fn with_limits(
+        mut self,
+        query_timeout: Duration,
+        export_bytes: u64,
+        export_decoded_bytes: u64,
+    ) -> Self {
         self.query_timeout = query_timeout;
         self.export_bytes = export_bytes;
+        self.export_decoded_bytes = export_decoded_bytes;
         self
     }
 
@@ -203,10 +230,24 @@ impl AppState {
             .ok_or_else(|| ApiError::Unavailable("the Zenoh session is not open yet".into()))
     }
 
+    /// A client for the stations' recordings, taking only answers tagged with this site's
+    /// operator key (without the key no answer can be trusted, so none is asked for).
     fn recordings(&self) -> Result<RecordingsClient, ApiError> {
+        let key = self
+            .operator
+            .as_ref()
+            .map(|op| op.0.clone())
+            .ok_or_else(|| {
+                ApiError::Unavailable(
+                "no operator key ([operator] key_file): station answers cannot be authenticated"
+                    .into(),
+            )
+            })?;
         Ok(RecordingsClient::new(
             self.session()?.clone(),
             self.query_timeout,
+            key,
+            self.recording_replies_refused.clone(),
         ))
     }
 }
@@ -242,7 +283,9 @@ impl From<FetchError> for ApiError {
             FetchError::NoAnswer(_) => ApiError::NotFound(e.to_string()),
             FetchError::Refused(f) if f.code == 404 => ApiError::NotFound(f.error.clone()),
             FetchError::Refused(f) if f.code == 400 => ApiError::BadRequest(f.error.clone()),
+            FetchError::Refused(f) if f.code == 503 => ApiError::Busy(f.error.clone()),
             FetchError::Refused(_)
+            | FetchError::Unauthenticated(_)
             | FetchError::Malformed(_)
             | FetchError::Zenoh(_)
             | FetchError::TimedOut { .. } => ApiError::BadGateway(e.to_string()),
@@ -332,8 +375,12 @@ async fn readyz(State(s): State<AppState>) -> Response {
     (status = 200, body = String, content_type = "text/plain; version=0.0.4; charset=utf-8"),
 ))]
 async fn metrics(State(s): State<AppState>) -> Response {
-    let (stations, rejected) = s.snapshot(|r, now| (r.stations(now), r.statuses_rejected()));
-    let text = crate::prometheus::render(&stations, rejected, &s.http);
+    let (stations, rejected) = s.snapshot(|r, now| (r.stations(now), r.rejections()));
+    let mut text = crate::prometheus::render(&stations, rejected, &s.http);
+    crate::prometheus::render_recording_replies_refused(
+        &mut text,
+        s.recording_replies_refused.load(Ordering::Relaxed),
+    );
     (
         [(
             header::CONTENT_TYPE,
@@ -399,28 +446,38 @@ fn recording_id(id: &str) -> Result<RecordingId, ApiError> {
         .map_err(|e| ApiError::BadRequest(format!("recording id {id:?}: {e}")))
 }
 
-/// Every recording of every station that answers over Zenoh, newest first.
-#[utoipa::path(get, path = "/api/recordings", responses(
+/// Every recording of every station that answers over Zenoh, newest first. Needs the token
+/// unless `auth.open_recordings`.
+#[utoipa::path(get, path = "/api/recordings", security((), ("bearer" = [])), responses(
     (status = 200, body = Vec<RecordingView>),
+    (status = 401, body = ErrorBody, description = "no or wrong bearer token (unless auth.open_recordings)"),
     (status = 429, body = ErrorBody, description = "rate limited"),
 ))]
 async fn recordings(State(s): State<AppState>) -> Result<Json<Vec<RecordingView>>, ApiError> {
     Ok(Json(s.recordings()?.list().await?))
 }
 
-/// One recording: size, chunking, whether the station finished it, its MCAP metadata.
-#[utoipa::path(get, path = "/api/recordings/{id}", params(RecordingPath), responses(
+/// One recording: size, chunking, whether the station finished it, its MCAP metadata. Needs
+/// the token unless `auth.open_recordings`; without it, the metadata leaves out the resolved
+/// configuration, paths and file contents.
+#[utoipa::path(get, path = "/api/recordings/{id}", params(RecordingPath), security((), ("bearer" = [])), responses(
     (status = 200, body = RecordingInfo),
+    (status = 401, body = ErrorBody, description = "no or wrong bearer token (unless auth.open_recordings)"),
     (status = 400, body = ErrorBody, description = "malformed id"),
     (status = 404, body = ErrorBody, description = "no such recording, or its station does not answer"),
     (status = 429, body = ErrorBody, description = "rate limited"),
 ))]
 async fn recording(
     State(s): State<AppState>,
+    axum::Extension(Authenticated(authenticated)): axum::Extension<Authenticated>,
     Path(RecordingPath { id }): Path<RecordingPath>,
 ) -> Result<Json<RecordingInfo>, ApiError> {
     let id = recording_id(&id)?;
-    Ok(Json(s.recordings()?.info(&id).await?))
+    let mut info = s.recordings()?.info(&id).await?;
+    if !authenticated {
+        crate::recordings::redact(&mut info);
+    }
+    Ok(Json(info))
 }
 
 /// The MCAP file, streamed from its station one chunk at a time.
@@ -501,6 +558,14 @@ async fn fetch_recording(
         )));
     }
     let bytes = client.fetch(id, &info).await?;
+    let decoded = recording::read::decoded_bytes(&bytes)
+        .map_err(|e| ApiError::BadGateway(format!("{id} is not a readable recording: {e}")))?;
+    if decoded > s.export_decoded_bytes {
+        return Err(ApiError::TooLarge(format!(
+            "{id} would decode to {decoded} bytes (its chunks declare that much uncompressed data), over this service's limit of {} (limits.export_decoded_bytes); download it instead",
+            s.export_decoded_bytes
+        )));
+    }
     let recording =
         tokio::task::spawn_blocking(move || recording::read::read_recording_bytes(&bytes))
             .await
@@ -549,7 +614,8 @@ pub struct SummaryBody {
 }
 
 /// Figures over a recording (tracking, forces, round trip, loop lateness).
-#[utoipa::path(get, path = "/api/recordings/{id}/summary", params(RecordingPath), responses(
+#[utoipa::path(get, path = "/api/recordings/{id}/summary", params(RecordingPath), security((), ("bearer" = [])), responses(
+    (status = 401, body = ErrorBody, description = "no or wrong bearer token (unless auth.open_recordings)"),
     (status = 200, body = SummaryBody),
     (status = 400, body = ErrorBody, description = "malformed id"),
     (status = 404, body = ErrorBody, description = "no such recording"),
@@ -574,7 +640,8 @@ async fn summary(
 }
 
 /// A recording's position, force and delay against time, as SVG.
-#[utoipa::path(get, path = "/api/recordings/{id}/summary.svg", params(RecordingPath), responses(
+#[utoipa::path(get, path = "/api/recordings/{id}/summary.svg", params(RecordingPath), security((), ("bearer" = [])), responses(
+    (status = 401, body = ErrorBody, description = "no or wrong bearer token (unless auth.open_recordings)"),
     (status = 200, description = "SVG", content_type = "image/svg+xml"),
     (status = 400, body = ErrorBody, description = "malformed id"),
     (status = 404, body = ErrorBody, description = "no such recording"),
@@ -772,33 +839,64 @@ async fn track(State(s): State<AppState>, req: Request, next: Next) -> Response 
 enum Guard {
     /// Read-only status: the status limiter; the token only with `protect_status`.
     Status,
-    /// Reads that fetch whole recordings: the heavy limiter; token as for status.
+    /// The recordings list and one recording's info (each a query to stations): the
+    /// recordings limiter; the token unless `auth.open_recordings`.
+    RecordingsRead,
+    /// Reads that fetch whole recordings (summary, plot): the heavy limiter; token as for
+    /// the recordings.
     HeavyRead,
     /// Control and downloads: the heavy limiter and the token.
     Protected,
 }
 
-async fn guard(s: &AppState, class: Guard, req: Request, next: Next) -> Response {
+/// Whether the request carried the right token (set by the guard; handlers redact what an
+/// unauthenticated reader of an open route may not see).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Authenticated(pub bool);
+
+async fn guard(s: &AppState, class: Guard, mut req: Request, next: Next) -> Response {
     let security = &s.security;
-    // Authentication first: a request without the token costs no work and no one else's
-    // budget, and is told 401 rather than 429.
-    if (matches!(class, Guard::Protected) || security.protect_status)
-        && let Err(refusal) = security.authorise(req.headers())
-    {
-        return refusal.into_response();
+    if s.loopback_hosts_only {
+        let host = req
+            .headers()
+            .get(header::HOST)
+            .and_then(|h| h.to_str().ok())
+            .unwrap_or_default();
+        if !crate::security::is_loopback_host(host) {
+            return Refusal::ForeignHost(host.chars().take(64).collect()).into_response();
+        }
     }
+    // The rate limit first, so that guessing the token is as slow as any other request.
     let limiter = match class {
         Guard::Status => &security.status_limit,
+        Guard::RecordingsRead => &security.recordings_limit,
         Guard::HeavyRead | Guard::Protected => &security.heavy_limit,
     };
     if let Err(wait_s) = limiter.take(client_ip(&req), Instant::now()) {
         return Refusal::RateLimited(wait_s).into_response();
     }
+    let needs_token = match class {
+        Guard::Protected => true,
+        Guard::RecordingsRead | Guard::HeavyRead => {
+            !security.open_recordings || security.protect_status
+        }
+        Guard::Status => security.protect_status,
+    };
+    let authorised = security.authorise(req.headers());
+    if needs_token && let Err(refusal) = authorised {
+        return refusal.into_response();
+    }
+    req.extensions_mut()
+        .insert(Authenticated(authorised.is_ok()));
     next.run(req).await
 }
 
 async fn guard_status(State(s): State<AppState>, req: Request, next: Next) -> Response {
     guard(&s, Guard::Status, req, next).await
+}
+
+async fn guard_recordings(State(s): State<AppState>, req: Request, next: Next) -> Response {
+    guard(&s, Guard::RecordingsRead, req, next).await
 }
 
 async fn guard_heavy_read(State(s): State<AppState>, req: Request, next: Next) -> Response {
@@ -822,10 +920,12 @@ pub fn router(state: AppState, body_bytes: usize, cors_origins: &[String]) -> Ro
         .route("/api/stations", get(stations))
         .route("/api/stations/{id}", get(station))
         .route("/api/trials", get(trials))
-        .route("/api/recordings", get(recordings))
-        .route("/api/recordings/{id}", get(recording))
         .route("/api/openapi.json", get(openapi))
         .route_layer(with(state.clone(), guard_status));
+    let recordings_read = Router::new()
+        .route("/api/recordings", get(recordings))
+        .route("/api/recordings/{id}", get(recording))
+        .route_layer(with(state.clone(), guard_recordings));
     let heavy = Router::new()
         .route("/api/recordings/{id}/summary", get(summary))
         .route("/api/recordings/{id}/summary.svg", get(summary_svg))
@@ -839,6 +939,7 @@ pub fn router(state: AppState, body_bytes: usize, cors_origins: &[String]) -> Ro
         .route_layer(with(state.clone(), guard_protected));
     let mut app = probes
         .merge(status)
+        .merge(recordings_read)
         .merge(heavy)
         .merge(protected)
         .fallback(not_found)
@@ -867,9 +968,21 @@ mod tests {
     use tower::ServiceExt;
 
     async fn get_json(app: &Router, uri: &str) -> (StatusCode, serde_json::Value) {
+        get_json_as(app, uri, None).await
+    }
+
+    async fn get_json_as(
+        app: &Router,
+        uri: &str,
+        token: Option<&str>,
+    ) -> (StatusCode, serde_json::Value) {
+        let mut req = Request::get(uri);
+        if let Some(t) = token {
+            req = req.header(header::AUTHORIZATION, format!("Bearer {t}"));
+        }
         let r = app
             .clone()
-            .oneshot(Request::get(uri).body(Body::empty()).unwrap())
+            .oneshot(req.body(Body::empty()).unwrap())
             .await
             .unwrap();
         let code = r.status();
@@ -885,12 +998,17 @@ mod tests {
         let mut registry = Registry::new(Duration::from_secs(2));
         let mut s = StationStatus::example();
         s.trial = "t1".into();
+        let key = StationId::new("t1", s.role).unwrap();
         registry
-            .on_status(Instant::now(), SystemTime::now(), s)
+            .on_status(Instant::now(), SystemTime::now(), &key, s)
             .unwrap();
         AppState::new(
             registry,
             Security::new(Some(TOKEN.into()), false, 1000.0, heavy_per_s),
+        )
+        .with_operator(
+            protocol::operator::OperatorKey::from_bytes(&[3; 32]),
+            "test".into(),
         )
     }
 
@@ -1088,13 +1206,23 @@ mod tests {
         )
         .await;
         assert_eq!(r.status(), StatusCode::NOT_FOUND);
-        // Path traversal in a recording id: 400, authenticated or on the open route.
+        // The recordings routes need the token by default (before anything is asked).
+        for uri in [
+            "/api/recordings",
+            "/api/recordings/t1.slave.r1",
+            "/api/recordings/t1.slave.r1/summary",
+            "/api/recordings/t1.slave.r1/summary.svg",
+        ] {
+            let (code, body) = get_json(&app, uri).await;
+            assert_eq!(code, StatusCode::UNAUTHORIZED, "{uri}: {body}");
+        }
+        // Path traversal in a recording id: 400.
         for uri in [
             "/api/recordings/..%2F..%2Fetc%2Fpasswd",
             "/api/recordings/t1.slave...%2Fx",
             "/api/recordings/t1.slave.x.mcap",
         ] {
-            let (code, body) = get_json(&app, uri).await;
+            let (code, body) = get_json_as(&app, uri, Some(TOKEN)).await;
             assert_eq!(code, StatusCode::BAD_REQUEST, "{uri}: {body}");
         }
         let mut req = Request::get("/api/recordings/..%2Fx.slave.y/download")
@@ -1130,6 +1258,7 @@ mod tests {
             let r = send(
                 &app,
                 Request::get(format!("/api/recordings/t1.slave.r1/{route}"))
+                    .header(header::AUTHORIZATION, format!("Bearer {TOKEN}"))
                     .body(Body::empty())
                     .unwrap(),
             )
@@ -1139,7 +1268,8 @@ mod tests {
         }
         drop(running);
         // Free again: it gets as far as the missing Zenoh session.
-        let (code, body) = get_json(&app, "/api/recordings/t1.slave.r1/summary").await;
+        let (code, body) =
+            get_json_as(&app, "/api/recordings/t1.slave.r1/summary", Some(TOKEN)).await;
         assert_eq!(code, StatusCode::SERVICE_UNAVAILABLE);
         assert!(body["error"].as_str().unwrap().contains("Zenoh"), "{body}");
     }

@@ -1,4 +1,4 @@
-//! The status service researchers watch trials through (`../shared/DESIGN.md` §10).
+//! The status service researchers watch trials through (`docs/` has the design).
 //!
 //! It never touches a station's control loop: stations publish JSON status at 10 Hz on
 //! `telehaptic/<trial>/<role>/status` and hold a liveliness token on
@@ -7,7 +7,8 @@
 //! serves it over HTTP ([`http`]): health, readiness, Prometheus metrics ([`prometheus`]) and
 //! a JSON API. Handlers copy what they need out of the registry under a short lock and do
 //! their formatting outside it, so HTTP load costs the stations nothing but the status they
-//! already publish.
+//! already publish. It serves with bounds of its own ([`serve`]: a connection cap and a
+//! header timeout) and trusts keys, not bodies: a status is the station's its key names.
 
 pub mod config;
 pub mod discovery;
@@ -17,4 +18,5 @@ pub mod prometheus;
 pub mod recordings;
 pub mod registry;
 pub mod security;
+pub mod serve;
 pub mod summary;

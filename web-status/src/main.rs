@@ -91,7 +91,8 @@ async fn serve() -> Result<()> {
         config.auth.protect_status,
         config.limits.status_per_s,
         config.limits.heavy_per_s,
-    );
+    )
+    .with_recordings(config.limits.recordings_per_s, config.auth.open_recordings);
     let key_path = config
         .operator
         .key_file
@@ -107,7 +108,9 @@ async fn serve() -> Result<()> {
     .with_limits(
         Duration::from_secs_f64(config.limits.query_timeout_s),
         config.limits.export_bytes,
-    );
+        config.limits.export_decoded_bytes,
+    )
+    .with_loopback_hosts_only(config.listen.ip().is_loopback());
     let discovery = web_status::discovery::start(&config.zenoh, &state)
         .await
         .context("joining Zenoh")?;
@@ -124,14 +127,17 @@ async fn serve() -> Result<()> {
         state.clone(),
         config.limits.body_bytes,
         &config.cors.allowed_origins,
-    );
-    axum::serve(
-        listener,
-        app.into_make_service_with_connect_info::<SocketAddr>(),
     )
-    .with_graceful_shutdown(shutdown_signal())
-    .await
-    .context("serving HTTP")?;
+    .layer(tower_http::timeout::RequestBodyTimeoutLayer::new(
+        Duration::from_secs_f64(config.limits.request_timeout_s),
+    ));
+    let limits = web_status::serve::ConnectionLimits {
+        max_connections: web_status::serve::fit_open_files(config.limits.max_connections),
+        header_timeout: Duration::from_secs_f64(config.limits.header_timeout_s),
+    };
+    web_status::serve::serve(listener, app, limits, shutdown_signal())
+        .await
+        .context("serving HTTP")?;
     drop(discovery);
     Ok(())
 }

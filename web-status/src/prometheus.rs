@@ -235,9 +235,28 @@ const STATION_FAMILIES: &[(&str, &str, &str, StationValue)] = &[
     ),
 ];
 
+/// Appends the count of recordings answers refused for want of the site's tag.
+pub fn render_recording_replies_refused(out: &mut String, refused: u64) {
+    family(
+        out,
+        "telehaptic_recording_replies_refused_total",
+        "counter",
+        "Recordings answers refused: not tagged with this site's operator key (not the station they claim to be).",
+    )
+    .sample(
+        "telehaptic_recording_replies_refused_total",
+        &[],
+        refused as f64,
+    );
+}
+
 /// `/metrics` for `stations` and the service's HTTP traffic.
 #[must_use]
-pub fn render(stations: &[StationView], statuses_rejected: u64, http: &HttpMetrics) -> String {
+pub fn render(
+    stations: &[StationView],
+    statuses_rejected: crate::registry::Rejections,
+    http: &HttpMetrics,
+) -> String {
     let mut out = String::with_capacity(4096 + 2048 * stations.len());
     let ids = |s: &StationView| [("trial", s.trial.clone()), ("role", s.role.to_owned())];
     for (name, kind, help, value) in STATION_FAMILIES {
@@ -285,17 +304,23 @@ pub fn render(stations: &[StationView], statuses_rejected: u64, http: &HttpMetri
             );
         }
     }
-    family(
+    let mut f = family(
         &mut out,
         "telehaptic_status_rejected_total",
         "counter",
-        "Status documents dropped (malformed, another schema, bad trial name).",
-    )
-    .sample(
-        "telehaptic_status_rejected_total",
-        &[],
-        statuses_rejected as f64,
+        "Status documents dropped: malformed (another schema, a bad trial name), key_mismatch (the body names another station than its key), registry_full.",
     );
+    for (reason, n) in [
+        ("malformed", statuses_rejected.malformed),
+        ("key_mismatch", statuses_rejected.key_mismatch),
+        ("registry_full", statuses_rejected.registry_full),
+    ] {
+        f.sample(
+            "telehaptic_status_rejected_total",
+            &[("reason", reason)],
+            n as f64,
+        );
+    }
     http.render(&mut out);
     out
 }
@@ -352,8 +377,14 @@ mod tests {
         let mut s = StationStatus::example();
         s.trial = "t1".into();
         s.state = "engaged".into();
-        r.on_status(now, wall, s.clone()).unwrap();
-        let text = render(&r.stations(now), 3, &HttpMetrics::default());
+        let key = crate::registry::StationId::new("t1", s.role).unwrap();
+        r.on_status(now, wall, &key, s.clone()).unwrap();
+        let rejected = crate::registry::Rejections {
+            malformed: 3,
+            key_mismatch: 2,
+            registry_full: 0,
+        };
+        let text = render(&r.stations(now), rejected, &HttpMetrics::default());
         // One TYPE line per family, and the lateness quantiles in seconds.
         let types: Vec<_> = text.lines().filter(|l| l.starts_with("# TYPE")).collect();
         let mut unique = types.clone();
@@ -369,7 +400,8 @@ mod tests {
             "telehaptic_station_state{{trial=\"t1\",role=\"{}\",state=\"engaged\"}} 1",
             s.role.as_str()
         )));
-        assert!(text.contains("telehaptic_status_rejected_total 3\n"));
+        assert!(text.contains("telehaptic_status_rejected_total{reason=\"malformed\"} 3\n"));
+        assert!(text.contains("telehaptic_status_rejected_total{reason=\"key_mismatch\"} 2\n"));
         assert!(text.contains("telehaptic_http_request_duration_seconds_bucket{le=\"+Inf\"} 0\n"));
     }
 

@@ -7,6 +7,8 @@
 
 use std::fmt;
 use std::str::FromStr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use protocol::keyexpr::{PREFIX, StationKey, Stream};
@@ -101,6 +103,47 @@ impl RecordingView {
     }
 }
 
+/// The metadata records (and, in `trial`, the entries) a reader without the token may see:
+/// names, versions, clocks and the physics. Everything else (the resolved configuration with
+/// its certificate and key paths, the scenario file's path and text) is left out.
+const OPEN_METADATA: &[(&str, Option<&[&str]>)] = &[
+    ("trial", Some(&["name", "role", "scenario_resolved"])),
+    ("versions", None),
+    ("clocks", None),
+    ("impairment", None),
+];
+
+/// Leaves out of `info`'s metadata what [`OPEN_METADATA`] does not name, and says what was
+/// left out in a `redacted` record.
+pub fn redact(info: &mut RecordingInfo) {
+    let mut left_out = Vec::new();
+    info.metadata.retain(|record, entries| {
+        let Some((_, keys)) = OPEN_METADATA.iter().find(|(r, _)| r == record) else {
+            left_out.push(record.clone());
+            return false;
+        };
+        if let Some(keys) = keys {
+            entries.retain(|k, _| {
+                let open = keys.contains(&k.as_str());
+                if !open {
+                    left_out.push(format!("{record}.{k}"));
+                }
+                open
+            });
+        }
+        true
+    });
+    if !left_out.is_empty() {
+        info.metadata.insert(
+            "redacted".into(),
+            std::collections::BTreeMap::from([(
+                "left_out".to_owned(),
+                format!("{} (the bearer token shows them)", left_out.join(", ")),
+            )]),
+        );
+    }
+}
+
 /// A recordings query failed.
 #[derive(Debug, thiserror::Error)]
 pub enum FetchError {
@@ -124,16 +167,23 @@ pub enum FetchError {
     /// The answer was not what the contract says.
     #[error("station answered malformed data: {0}")]
     Malformed(String),
+    /// Answers came, but none with this site's tag: not the station (a rogue queryable, or a
+    /// station of another site's key).
+    #[error("{0} answers were not tagged with this site's key (not the station); refused")]
+    Unauthenticated(u64),
     /// Zenoh failed.
     #[error("zenoh: {0}")]
     Zenoh(String),
 }
 
-/// Queries stations' recordings over a session.
+/// Queries stations' recordings over a session, taking only answers tagged with the site's
+/// operator key (`recording::serve`).
 #[derive(Clone)]
 pub struct RecordingsClient {
     session: zenoh::Session,
     timeout: Duration,
+    key: protocol::operator::OperatorKey,
+    refused: Arc<AtomicU64>,
 }
 
 impl fmt::Debug for RecordingsClient {
@@ -145,30 +195,71 @@ impl fmt::Debug for RecordingsClient {
 }
 
 impl RecordingsClient {
-    /// Queries over `session`, waiting up to `timeout` for answers.
+    /// Queries over `session`, waiting up to `timeout` for answers, taking only those tagged
+    /// with `key` and counting the others in `refused`.
     #[must_use]
-    pub fn new(session: zenoh::Session, timeout: Duration) -> Self {
-        Self { session, timeout }
+    pub fn new(
+        session: zenoh::Session,
+        timeout: Duration,
+        key: protocol::operator::OperatorKey,
+        refused: Arc<AtomicU64>,
+    ) -> Self {
+        Self {
+            session,
+            timeout,
+            key,
+            refused,
+        }
     }
 
-    /// Sends `key` and collects `(reply key, payload)` of every answer, or the first refusal
-    /// when nothing succeeded.
-    async fn query(&self, key: &str) -> Result<Vec<(String, Vec<u8>)>, FetchError> {
+    /// Sends `key` with a fresh nonce and collects `(reply key, payload)` of every answer
+    /// tagged with the site's key and no larger than `max_bytes` (checked before it is
+    /// copied), or the first refusal when nothing succeeded.
+    async fn query(
+        &self,
+        key: &str,
+        max_bytes: usize,
+    ) -> Result<Vec<(String, Vec<u8>)>, FetchError> {
+        let nonce =
+            protocol::operator::reply_nonce().map_err(|e| FetchError::Zenoh(e.to_string()))?;
+        // Background priority: the replies travel at the query's priority, below the
+        // stations' samples in every Zenoh queue they share.
         let replies = self
             .session
-            .get(key)
+            .get(format!("{key}?n={nonce}"))
             .target(QueryTarget::All)
             .consolidation(ConsolidationMode::None)
+            .priority(zenoh::qos::Priority::Background)
             .timeout(self.timeout)
             .await
             .map_err(|e| FetchError::Zenoh(e.to_string()))?;
-        let (mut ok, mut refused, mut timed_out) = (Vec::new(), None, false);
+        let (mut ok, mut refused, mut timed_out, mut untagged) = (Vec::new(), None, false, 0);
         while let Ok(reply) = replies.recv_async().await {
             match reply.result() {
-                Ok(sample) => ok.push((
-                    sample.key_expr().as_str().to_owned(),
-                    sample.payload().to_bytes().into_owned(),
-                )),
+                Ok(sample) => {
+                    let reply_key = sample.key_expr().as_str();
+                    if sample.payload().len() > max_bytes {
+                        refused = Some(FetchError::Malformed(format!(
+                            "an answer of {} bytes, over {max_bytes}",
+                            sample.payload().len()
+                        )));
+                        continue;
+                    }
+                    let payload = sample.payload().to_bytes();
+                    let tag = sample.attachment().map(zenoh::bytes::ZBytes::to_bytes);
+                    let genuine =
+                        tag.is_some_and(|t| self.key.verify_reply(reply_key, &nonce, &payload, &t));
+                    if !genuine {
+                        untagged += 1;
+                        self.refused.fetch_add(1, Ordering::Relaxed);
+                        tracing::warn!(
+                            key = reply_key,
+                            "a recordings answer without this site's tag refused"
+                        );
+                        continue;
+                    }
+                    ok.push((reply_key.to_owned(), payload.into_owned()));
+                }
                 // Zenoh's own reply once the timeout passes with a queryable still silent
                 // (zenoh 1.10 `session.rs`): no answer, not a station's refusal.
                 Err(e)
@@ -189,6 +280,7 @@ impl RecordingsClient {
             }
         }
         match (ok.is_empty(), refused) {
+            (true, _) if untagged > 0 => Err(FetchError::Unauthenticated(untagged)),
             (true, Some(refusal)) => Err(refusal),
             (true, None) if timed_out => Err(FetchError::TimedOut {
                 key: key.to_owned(),
@@ -214,7 +306,7 @@ impl RecordingsClient {
     pub async fn list(&self) -> Result<Vec<RecordingView>, FetchError> {
         let key = format!("{PREFIX}/*/*/recordings/index");
         let mut views = Vec::new();
-        let replies = match self.query(&key).await {
+        let replies = match self.query(&key, MAX_DOCUMENT_BYTES).await {
             // Only silent stations: none to list.
             Err(FetchError::TimedOut { .. }) => Vec::new(),
             other => other?,
@@ -231,9 +323,6 @@ impl RecordingsClient {
             let Ok(station) = StationId::new(trial.as_str(), role) else {
                 continue;
             };
-            if payload.len() > MAX_DOCUMENT_BYTES {
-                continue;
-            }
             let Ok(index) = serde_json::from_slice::<RecordingIndex>(&payload) else {
                 continue;
             };
@@ -257,8 +346,9 @@ impl RecordingsClient {
         &self,
         id: &RecordingId,
         request: &RecordingRequest,
+        max_bytes: usize,
     ) -> Result<Vec<u8>, FetchError> {
-        self.query(&Self::key(&id.station, request))
+        self.query(&Self::key(&id.station, request), max_bytes)
             .await?
             .into_iter()
             .next()
@@ -272,11 +362,12 @@ impl RecordingsClient {
     /// [`FetchError`]: no answer, a refusal (404 for an unknown name), or malformed data.
     pub async fn info(&self, id: &RecordingId) -> Result<RecordingInfo, FetchError> {
         let payload = self
-            .one(id, &RecordingRequest::Info(id.name.clone()))
+            .one(
+                id,
+                &RecordingRequest::Info(id.name.clone()),
+                MAX_DOCUMENT_BYTES,
+            )
             .await?;
-        if payload.len() > MAX_DOCUMENT_BYTES {
-            return Err(FetchError::Malformed("an info document too large".into()));
-        }
         serde_json::from_slice(&payload).map_err(|e| FetchError::Malformed(e.to_string()))
     }
 
@@ -285,16 +376,12 @@ impl RecordingsClient {
     /// # Errors
     /// [`FetchError`], or a chunk larger than the contract allows.
     pub async fn chunk(&self, id: &RecordingId, index: u64) -> Result<Vec<u8>, FetchError> {
-        let bytes = self
-            .one(id, &RecordingRequest::Chunk(id.name.clone(), index))
-            .await?;
-        if bytes.len() as u64 > protocol::recordings::CHUNK_BYTES {
-            return Err(FetchError::Malformed(format!(
-                "a chunk of {} bytes",
-                bytes.len()
-            )));
-        }
-        Ok(bytes)
+        self.one(
+            id,
+            &RecordingRequest::Chunk(id.name.clone(), index),
+            protocol::recordings::CHUNK_BYTES as usize,
+        )
+        .await
     }
 
     /// The whole recording as `info` described it (its first `info.entry.bytes` bytes).
@@ -346,6 +433,55 @@ mod tests {
         }
     }
 
+    #[test]
+    fn an_unauthenticated_reader_sees_no_configuration_paths_or_files() {
+        use std::collections::BTreeMap;
+        let entries = |pairs: &[(&str, &str)]| -> BTreeMap<String, String> {
+            pairs
+                .iter()
+                .map(|(k, v)| ((*k).to_owned(), (*v).to_owned()))
+                .collect()
+        };
+        let mut info = RecordingInfo {
+            entry: RecordingEntry {
+                name: RecordingName::new("t1-slave-1").unwrap(),
+                bytes: 10,
+                modified_unix_ms: 1,
+            },
+            chunk_bytes: 1,
+            chunks: 10,
+            finished: true,
+            metadata: BTreeMap::from([
+                (
+                    "trial".into(),
+                    entries(&[
+                        ("name", "t1"),
+                        ("role", "slave"),
+                        ("scenario_path", "/home/lab/s.toml"),
+                        ("scenario_file", "x = 1"),
+                    ]),
+                ),
+                (
+                    "config".into(),
+                    entries(&[("resolved", "key_file: \"/etc/telehaptic/operator.key\"")]),
+                ),
+                ("versions".into(), entries(&[("telehaptic", "0.1.0")])),
+            ]),
+        };
+        redact(&mut info);
+        let text = serde_json::to_string(&info.metadata).unwrap();
+        assert!(
+            !text.contains("/etc/") && !text.contains("/home/") && !text.contains("x = 1"),
+            "{text}"
+        );
+        assert_eq!(info.metadata["trial"]["name"], "t1");
+        assert_eq!(info.metadata["versions"]["telehaptic"], "0.1.0");
+        assert!(
+            info.metadata["redacted"]["left_out"].contains("config"),
+            "{text}"
+        );
+    }
+
     /// A station that holds its recordings key but does not answer in time is a timeout
     /// (502 naming the key and the wait), not "malformed data", and the index skips it.
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -367,7 +503,12 @@ mod tests {
             .callback(move |q| sink.lock().unwrap().push(q))
             .await
             .unwrap();
-        let client = RecordingsClient::new(session.clone(), Duration::from_millis(200));
+        let client = RecordingsClient::new(
+            session.clone(),
+            Duration::from_millis(200),
+            protocol::operator::OperatorKey::from_bytes(&[1; 32]),
+            Arc::default(),
+        );
         let id: RecordingId = "t.slave.t-slave-1765000000000".parse().unwrap();
         match client.info(&id).await {
             Err(FetchError::TimedOut { key, after_s }) => {

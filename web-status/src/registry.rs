@@ -110,6 +110,34 @@ pub enum StatusError {
     /// The trial name is invalid.
     #[error(transparent)]
     Id(#[from] StationIdError),
+    /// The body names another station than the key it was published on: a party allowed to
+    /// publish on one station's key posing as another.
+    #[error("a status on {key}'s key says it is {body}'s")]
+    KeyMismatch {
+        /// The station the key names.
+        key: String,
+        /// The station the body names.
+        body: String,
+    },
+    /// The registry holds [`MAX_STATIONS`] stations, none of them ended.
+    #[error("the registry is full ({MAX_STATIONS} stations, none ended)")]
+    Full,
+}
+
+/// Stations the registry holds at most. A new one beyond it takes the place of the ended
+/// station heard from longest ago (no liveliness token, stale); with none ended it is
+/// refused.
+pub const MAX_STATIONS: usize = 256;
+
+/// Status documents dropped, by reason.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Rejections {
+    /// Too large, not UTF-8, not a status, another schema, a bad trial name.
+    pub malformed: u64,
+    /// The body names another station than its key.
+    pub key_mismatch: u64,
+    /// A new station while the registry was full of live ones.
+    pub registry_full: u64,
 }
 
 /// One station as last heard.
@@ -117,6 +145,8 @@ pub enum StatusError {
 struct Entry {
     status: Option<StationStatus>,
     alive: bool,
+    /// Its liveliness token is present (as last reported by liveliness alone).
+    token: bool,
     first_seen: SystemTime,
     last_heard: Instant,
     last_heard_wall: SystemTime,
@@ -162,7 +192,8 @@ pub struct LiveStation {
 pub struct Registry {
     stations: BTreeMap<StationId, Entry>,
     stale_after: Duration,
-    statuses_rejected: u64,
+    rejected: Rejections,
+    evicted: u64,
 }
 
 /// A station as the API shows it.
@@ -219,14 +250,43 @@ impl Registry {
         Self {
             stations: BTreeMap::new(),
             stale_after,
-            statuses_rejected: 0,
+            rejected: Rejections::default(),
+            evicted: 0,
         }
     }
 
-    fn entry(&mut self, id: StationId, now: Instant, wall: SystemTime) -> &mut Entry {
+    /// Makes room for a new station: forgets the ended station heard from longest ago.
+    ///
+    /// # Errors
+    /// [`StatusError::Full`] when every station held is alive or fresh.
+    fn make_room(&mut self, now: Instant) -> Result<(), StatusError> {
+        let oldest_ended = self
+            .stations
+            .iter()
+            .filter(|(_, e)| {
+                !e.token && now.saturating_duration_since(e.last_heard) > self.stale_after
+            })
+            .min_by_key(|(_, e)| e.last_heard)
+            .map(|(id, _)| id.clone());
+        let id = oldest_ended.ok_or(StatusError::Full)?;
+        self.stations.remove(&id);
+        self.evicted += 1;
+        Ok(())
+    }
+
+    fn entry(
+        &mut self,
+        id: StationId,
+        now: Instant,
+        wall: SystemTime,
+    ) -> Result<&mut Entry, StatusError> {
+        if !self.stations.contains_key(&id) && self.stations.len() >= MAX_STATIONS {
+            self.make_room(now)?;
+        }
         let e = self.stations.entry(id).or_insert_with(|| Entry {
             status: None,
             alive: false,
+            token: false,
             first_seen: wall,
             last_heard: now,
             last_heard_wall: wall,
@@ -235,17 +295,20 @@ impl Registry {
         });
         e.last_heard = now;
         e.last_heard_wall = wall;
-        e
+        Ok(e)
     }
 
-    /// A status document arrived at `now` (`wall` on the wall clock).
+    /// A status document arrived at `now` (`wall` on the wall clock) on the status key of
+    /// station `key`: the station is the key's, and a body that names another is refused.
     ///
     /// # Errors
-    /// Another schema version or an invalid trial name: the document is dropped and counted.
+    /// Another schema version, an invalid trial name, a body naming another station than the
+    /// key, or a full registry: the document is dropped and counted by reason.
     pub fn on_status(
         &mut self,
         now: Instant,
         wall: SystemTime,
+        key: &StationId,
         status: StationStatus,
     ) -> Result<(), StatusError> {
         let accepted = if status.schema == STATUS_SCHEMA {
@@ -253,8 +316,21 @@ impl Registry {
         } else {
             Err(StatusError::Schema { got: status.schema })
         };
-        let id = accepted.inspect_err(|_| self.statuses_rejected += 1)?;
-        let e = self.entry(id, now, wall);
+        let id = accepted.inspect_err(|_| self.rejected.malformed += 1)?;
+        if id != *key {
+            self.rejected.key_mismatch += 1;
+            return Err(StatusError::KeyMismatch {
+                key: key.to_string(),
+                body: id.to_string(),
+            });
+        }
+        let e = match self.entry(id, now, wall) {
+            Ok(e) => e,
+            Err(full) => {
+                self.rejected.registry_full += 1;
+                return Err(full);
+            }
+        };
         // A station that publishes is in Zenoh, even if its token's re-appearance after a
         // restart was not seen (the liveliness subscriber may miss it across a reconnect).
         e.alive = true;
@@ -278,21 +354,35 @@ impl Registry {
         Ok(())
     }
 
-    /// A station's liveliness token appeared (`alive`) or went away.
+    /// A station's liveliness token appeared (`alive`) or went away (a station never heard
+    /// of that goes away is not added; one that appears while the registry is full of live
+    /// stations is not either).
     pub fn on_liveliness(&mut self, now: Instant, wall: SystemTime, id: StationId, alive: bool) {
-        self.entry(id, now, wall).alive = alive;
+        if !alive && !self.stations.contains_key(&id) {
+            return;
+        }
+        if let Ok(e) = self.entry(id, now, wall) {
+            e.alive = alive;
+            e.token = alive;
+        }
     }
 
     /// A document on a status key that is not a status (too large, not UTF-8, not JSON of
-    /// the schema): counted with the rejected ones.
+    /// the schema, a key that names no station): counted with the rejected ones.
     pub fn on_malformed(&mut self) {
-        self.statuses_rejected += 1;
+        self.rejected.malformed += 1;
     }
 
-    /// Status documents dropped so far.
+    /// Status documents dropped so far, by reason.
     #[must_use]
-    pub fn statuses_rejected(&self) -> u64 {
-        self.statuses_rejected
+    pub fn rejections(&self) -> Rejections {
+        self.rejected
+    }
+
+    /// Stations held now, and ended ones forgotten to make room so far.
+    #[must_use]
+    pub fn occupancy(&self) -> (usize, u64) {
+        (self.stations.len(), self.evicted)
     }
 
     fn view(&self, now: Instant, id: &StationId, e: &Entry) -> StationView {
@@ -423,11 +513,12 @@ mod tests {
         let wall = SystemTime::now();
         let mut r = Registry::new(Duration::from_secs(2));
         let m = StationId::new("t1", Role::Master).unwrap();
+        let sl = StationId::new("t1", Role::Slave).unwrap();
         r.on_liveliness(t0, wall, m.clone(), true);
         assert!(r.station(t0, &m).unwrap().stale, "alive but no status yet");
-        r.on_status(t0, wall, status("t1", Role::Master, "engaged"))
+        r.on_status(t0, wall, &m, status("t1", Role::Master, "engaged"))
             .unwrap();
-        r.on_status(t0, wall, status("t1", Role::Slave, "engaged"))
+        r.on_status(t0, wall, &sl, status("t1", Role::Slave, "engaged"))
             .unwrap();
         let now = t0 + Duration::from_secs(1);
         let v = r.station(now, &m).unwrap();
@@ -442,10 +533,10 @@ mod tests {
         // A station whose recording failed marks it, unless a fault does.
         let mut held = status("t1", Role::Master, "safe_hold");
         held.fault = Some("recording_failed".into());
-        r.on_status(later, wall, held).unwrap();
+        r.on_status(later, wall, &m, held).unwrap();
         assert_eq!(r.trials(later)[0].outcome, "recording_failed");
         // A latched fault marks the trial, whatever else is true.
-        r.on_status(later, wall, status("t1", Role::Slave, "faulted"))
+        r.on_status(later, wall, &sl, status("t1", Role::Slave, "faulted"))
             .unwrap();
         assert_eq!(r.trials(later)[0].outcome, "faulted");
     }
@@ -454,17 +545,82 @@ mod tests {
     fn foreign_documents_are_counted_not_kept() {
         let mut r = Registry::new(Duration::from_secs(2));
         let (now, wall) = (Instant::now(), SystemTime::now());
+        let key = StationId::new("t1", Role::Master).unwrap();
         let mut old = status("t1", Role::Master, "idle");
         old.schema = 1;
         assert_eq!(
-            r.on_status(now, wall, old),
+            r.on_status(now, wall, &key, old),
             Err(StatusError::Schema { got: 1 })
         );
         assert!(
-            r.on_status(now, wall, status("Bad Name", Role::Master, "idle"))
+            r.on_status(now, wall, &key, status("Bad Name", Role::Master, "idle"))
                 .is_err()
         );
-        assert_eq!(r.statuses_rejected(), 2);
+        // Published on the master's key, a body claiming the slave, or another trial.
+        for (trial, role) in [("t1", Role::Slave), ("t2", Role::Master)] {
+            assert!(matches!(
+                r.on_status(now, wall, &key, status(trial, role, "engaged")),
+                Err(StatusError::KeyMismatch { .. })
+            ));
+        }
+        assert_eq!(
+            r.rejections(),
+            Rejections {
+                malformed: 2,
+                key_mismatch: 2,
+                registry_full: 0
+            }
+        );
         assert!(r.stations(now).is_empty());
+        // A station never heard of that leaves adds nothing.
+        r.on_liveliness(now, wall, key, false);
+        assert!(r.stations(now).is_empty());
+    }
+
+    #[test]
+    fn the_registry_is_bounded_and_makes_room_from_ended_stations_only() {
+        let mut r = Registry::new(Duration::from_secs(2));
+        let (t0, wall) = (Instant::now(), SystemTime::now());
+        let station = |i: usize| StationId::new(&format!("trial-{i}"), Role::Slave).unwrap();
+        for i in 0..MAX_STATIONS {
+            r.on_status(
+                t0,
+                wall,
+                &station(i),
+                status(&format!("trial-{i}"), Role::Slave, "engaged"),
+            )
+            .unwrap();
+        }
+        // All fresh: a new one is refused, and counted.
+        let next = MAX_STATIONS;
+        assert_eq!(
+            r.on_status(
+                t0,
+                wall,
+                &station(next),
+                status(&format!("trial-{next}"), Role::Slave, "idle")
+            ),
+            Err(StatusError::Full)
+        );
+        assert_eq!(r.rejections().registry_full, 1);
+        // Stations heard from once, 3 s apart (each is stale when the next arrives): 10^4 new
+        // names keep it at the bound, each taking the place of the oldest ended one.
+        let mut at = t0;
+        for i in 0..10_000_u64 {
+            at += Duration::from_secs(3);
+            let name = format!("random-{i}");
+            let id = StationId::new(&name, Role::Master).unwrap();
+            r.on_status(at, wall, &id, status(&name, Role::Master, "idle"))
+                .unwrap();
+        }
+        assert_eq!(r.occupancy(), (MAX_STATIONS, 10_000));
+        assert!(
+            r.station(at, &station(0)).is_none(),
+            "the oldest went first"
+        );
+        assert!(
+            r.station(at, &StationId::new("random-9999", Role::Master).unwrap())
+                .is_some()
+        );
     }
 }

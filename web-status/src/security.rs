@@ -73,6 +73,51 @@ pub struct Security {
     pub status_limit: RateLimiter,
     /// The control, download, export and summary routes' limiter.
     pub heavy_limit: RateLimiter,
+    /// The recordings list and info routes' limiter (each is a query a station answers).
+    pub recordings_limit: RateLimiter,
+    /// Whether the read-only recordings routes (list, info, summary, plot) are open without
+    /// the token (`auth.open_recordings`); download and CSV always need it.
+    pub open_recordings: bool,
+}
+
+/// The client a rate limit counts: its address, except that every loopback address is one
+/// client (`127.0.0.2` is the same host as `127.0.0.1`) and an IPv6 client is its /64 (one
+/// host commonly holds a whole /64). An IPv4-mapped IPv6 address is its IPv4 address.
+#[must_use]
+pub fn client_key(ip: IpAddr) -> IpAddr {
+    let ip = match ip {
+        IpAddr::V6(v6) => v6.to_ipv4_mapped().map_or(ip, IpAddr::V4),
+        v4 => v4,
+    };
+    match ip {
+        IpAddr::V4(v4) if v4.is_loopback() => IpAddr::V4(Ipv4Addr::LOCALHOST),
+        IpAddr::V6(v6) if v6.is_loopback() => IpAddr::V4(Ipv4Addr::LOCALHOST),
+        IpAddr::V6(v6) => {
+            let s = v6.segments();
+            IpAddr::V6(std::net::Ipv6Addr::new(s[0], s[1], s[2], s[3], 0, 0, 0, 0))
+        }
+        v4 => v4,
+    }
+}
+
+/// Whether a `Host` header names this machine's loopback (`localhost`, `127.0.0.1`,
+/// `[::1]`, with any port): checked while the service listens on loopback only, so a page
+/// from another origin that rebinds its DNS name to 127.0.0.1 reaches nothing.
+#[must_use]
+pub fn is_loopback_host(host: &str) -> bool {
+    let name = if let Some(rest) = host.strip_prefix('[') {
+        rest.split_once(']').map_or(rest, |(h, _)| h)
+    } else {
+        host.rsplit_once(':').map_or(host, |(h, port)| {
+            if port.bytes().all(|b| b.is_ascii_digit()) {
+                h
+            } else {
+                host
+            }
+        })
+    };
+    name.eq_ignore_ascii_case("localhost")
+        || name.parse::<IpAddr>().is_ok_and(|ip| ip.is_loopback())
 }
 
 /// Why a request was refused.
@@ -89,6 +134,11 @@ pub enum Refusal {
     /// Over the rate limit; retry after (s).
     #[error("too many requests; retry in {0:.2} s")]
     RateLimited(f64),
+    /// A `Host` that is not this machine's loopback, while listening on loopback only.
+    #[error(
+        "Host {0:?} is not this machine's loopback (DNS rebinding?); use localhost or 127.0.0.1"
+    )]
+    ForeignHost(String),
 }
 
 impl IntoResponse for Refusal {
@@ -103,6 +153,7 @@ impl IntoResponse for Refusal {
                 body,
             )
                 .into_response(),
+            Refusal::ForeignHost(_) => (StatusCode::MISDIRECTED_REQUEST, body).into_response(),
             Refusal::RateLimited(wait_s) => {
                 let retry = HeaderValue::from(wait_s.ceil().max(1.0) as u64);
                 (
@@ -122,7 +173,8 @@ fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
 }
 
 impl Security {
-    /// A policy with `token` (if any) and the two rates.
+    /// A policy with `token` (if any) and the two rates; the recordings routes need the
+    /// token and take the heavy rate until [`with_recordings`](Self::with_recordings).
     #[must_use]
     pub fn new(
         token: Option<String>,
@@ -135,7 +187,17 @@ impl Security {
             protect_status,
             status_limit: RateLimiter::new(status_per_s),
             heavy_limit: RateLimiter::new(heavy_per_s),
+            recordings_limit: RateLimiter::new(heavy_per_s),
+            open_recordings: false,
         }
+    }
+
+    /// The same with the recordings routes' rate, and whether their read-only ones are open.
+    #[must_use]
+    pub fn with_recordings(mut self, per_s: f64, open: bool) -> Self {
+        self.recordings_limit = RateLimiter::new(per_s);
+        self.open_recordings = open;
+        self
     }
 
     /// Whether a token is configured (for the startup log: never the token itself).
@@ -165,13 +227,13 @@ impl Security {
     }
 }
 
-/// The client's address (unspecified when the server was not given connection info, as in
-/// tests that call the router directly).
+/// The client's address as rate limits count it ([`client_key`]; unspecified when the server
+/// was not given connection info, as in tests that call the router directly).
 #[must_use]
 pub fn client_ip(req: &Request) -> IpAddr {
     req.extensions()
         .get::<ConnectInfo<SocketAddr>>()
-        .map_or(IpAddr::V4(Ipv4Addr::UNSPECIFIED), |c| c.0.ip())
+        .map_or(IpAddr::V4(Ipv4Addr::UNSPECIFIED), |c| client_key(c.0.ip()))
 }
 
 #[cfg(test)]
@@ -207,6 +269,42 @@ mod tests {
         let later = t0 + Duration::from_secs(5);
         let _ = limiter.take(IpAddr::V4(Ipv4Addr::from(u32::MAX)), later);
         assert!(limiter.buckets.lock().unwrap().len() <= MAX_CLIENTS);
+    }
+
+    #[test]
+    fn loopback_is_one_client_and_ipv6_counts_by_its_64() {
+        let key = |s: &str| client_key(s.parse().unwrap());
+        assert_eq!(key("127.0.0.1"), key("127.200.3.4"));
+        assert_eq!(key("::1"), key("127.0.0.1"));
+        assert_eq!(key("::ffff:10.0.0.7"), key("10.0.0.7"));
+        assert_ne!(key("10.0.0.7"), key("10.0.0.8"));
+        assert_eq!(key("2001:db8:1:2::5"), key("2001:db8:1:2:ffff::9"));
+        assert_ne!(key("2001:db8:1:2::5"), key("2001:db8:1:3::5"));
+    }
+
+    #[test]
+    fn only_loopback_hosts_pass_the_host_check() {
+        for ok in [
+            "localhost",
+            "localhost:8080",
+            "127.0.0.1:8080",
+            "127.0.0.1",
+            "[::1]:8080",
+            "[::1]",
+            "LOCALHOST:1",
+        ] {
+            assert!(is_loopback_host(ok), "{ok}");
+        }
+        for bad in [
+            "evil.example:8080",
+            "evil.example",
+            "10.0.0.1:8080",
+            "localhost.evil.example",
+            "[2001:db8::1]:80",
+            "",
+        ] {
+            assert!(!is_loopback_host(bad), "{bad}");
+        }
     }
 
     #[test]
