@@ -124,7 +124,11 @@ fn a_recorded_cohort_is_analysed_by_the_cli_and_summarised_by_web_status() {
     write(
         &web_config,
         &format!(
-            "listen = \"127.0.0.1:{http_port}\"\n[zenoh]\nconnect = [\"tcp/127.0.0.1:{slave_port}\"]\n[limits]\nquery_timeout_s = 10.0\n"
+            // The site's operator key, the station's: it tags its recordings answers with it.
+            "listen = \"127.0.0.1:{http_port}\"\n[zenoh]\nconnect = [\"tcp/127.0.0.1:{slave_port}\"]\n[limits]\nquery_timeout_s = 10.0\n[operator]\nkey_file = {:?}\n",
+            telehaptic_tests::operator_key(dir.path())
+                .display()
+                .to_string()
         ),
     );
     let web = Running::spawn(
@@ -159,7 +163,9 @@ fn a_recorded_cohort_is_analysed_by_the_cli_and_summarised_by_web_status() {
         }
         assert!(
             start.elapsed() < Duration::from_secs(60),
-            "summary: {code} {body}"
+            "summary: {code} {body}\nweb-status: {}\nstation: {}",
+            std::fs::read_to_string(dir.path().join("web.log")).unwrap_or_default(),
+            std::fs::read_to_string(dir.path().join("live.log")).unwrap_or_default()
         );
         std::thread::sleep(Duration::from_millis(500));
     };

@@ -140,7 +140,14 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
     // (413), and the rate limits and the one-export-at-a-time rule answer 429 and 503.
     let schemathesis = Command::new(python_script("schemathesis"))
         .args(["run", "--max-examples", "30", "--seed", "1"])
-        .args(["--exclude-checks", "positive_data_acceptance"])
+        // The rate limit answers before the token is looked at (429 before 401), so that
+        // guessing the token is no faster than any other request: schemathesis's
+        // `missing_required_header` wants 401 there. That a request without the token is
+        // refused is checked above (`refused`) and in web-status's unit tests.
+        .args([
+            "--exclude-checks",
+            "positive_data_acceptance,missing_required_header",
+        ])
         .args(["--request-timeout", "30"])
         .arg(format!("http://127.0.0.1:{http_port}/api/openapi.json"))
         .output()
