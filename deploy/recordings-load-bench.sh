@@ -2,7 +2,12 @@
 # Recordings queries against a live 10 kHz trial: does an authenticated client hammering the
 # recordings routes disturb the control loops? (issue 22: queries isolated from samples)
 #
-#   bash deploy/recordings-load-bench.sh [SECONDS_OF_LOAD]    (default 30; needs `wrk`)
+#   bash deploy/recordings-load-bench.sh [SECONDS_OF_LOAD] [default|open]
+#
+# (default 30 s; needs `wrk`). `default` runs web-status with its default limits, as deployed
+# (per-client and all-clients rates, two downloads at a time); `open` lifts web-status's rate
+# limits so that the load reaches the stations, whose own bounds (a queue, a query rate, a
+# disk byte rate) are then what is measured.
 #
 # A short first trial leaves a finished recording in the slave's directory. Then three trials
 # back to back, each a release slave and master over Zenoh on loopback (the default
@@ -17,6 +22,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 load_s="${1:-30}"
+limits="${2:-default}"
 command -v wrk >/dev/null || { echo "wrk is not installed (apt-get install wrk)" >&2; exit 1; }
 python3 -c 'import mcap' 2>/dev/null || { echo "python3 -m pip install mcap" >&2; exit 1; }
 echo "building the stations and web-status (release) ..." >&2
@@ -31,14 +37,13 @@ pids=()
 cleanup() { for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done; rm -rf "$work"; }
 trap cleanup EXIT
 mkdir -p "$work/slave-rec" "$work/master-rec"
-cat >"$work/web.toml" <<EOF
-listen = "127.0.0.1:$port"
-[limits]
-# wrk's 64 connections come from one client: let the rates, not the limiter, be measured.
-status_per_s = 100000.0
-heavy_per_s = 100000.0
-recordings_per_s = 100000.0
-EOF
+echo "listen = \"127.0.0.1:$port\"" >"$work/web.toml"
+case "$limits" in
+  default) ;;
+  open) printf '[limits]\nstatus_per_s = 100000.0\nheavy_per_s = 100000.0\nrecordings_per_s = 100000.0\nrecordings_total_per_s = 100000.0\n' >>"$work/web.toml" ;;
+  *) echo "limits: default or open, not $limits" >&2; exit 1 ;;
+esac
+echo "web-status limits: $limits" >&2
 TELEHAPTIC_WEB_TOKEN="$token" "$bin/web-status" --config "$work/web.toml" 2>"$work/web.log" &
 pids+=($!)
 seconds=$((load_s + 10))
@@ -57,17 +62,21 @@ run_pair pre 4
 wait "$master_pid" "$slave_pid"
 pre_file=$(ls -t "$work"/slave-rec/*.mcap | head -1)
 pre_stem=$(basename "$pre_file" .mcap)
-recording_id="$trial_name.slave.$pre_stem"
-echo "[pre] $recording_id: $(stat -c %s "$pre_file") bytes" >&2
+echo "[pre] $pre_stem: $(stat -c %s "$pre_file") bytes" >&2
 cat >"$work/auth.lua" <<EOF
 wrk.headers["Authorization"] = "Bearer $token"
 EOF
 
-trial() { # label, route ("" for idle)
+trial() { # label, route ("" for idle; ID stands for the recording's id)
   local label=$1 route=$2
   run_pair "$label" "$seconds"
   sleep 5
+  # The running slave serves its directory, the first trial's recording in it.
+  route=${route//ID/$trial_name.slave.$pre_stem}
   if [ -n "$route" ]; then
+    local code
+    code=$(curl -s -o /dev/null -w '%{http_code}' -H "Authorization: Bearer $token" "http://127.0.0.1:$port$route")
+    [ "$code" = 200 ] || { echo "[$label] $route answers $code, not 200" >&2; exit 1; }
     echo "[$label] wrk -c64 on $route for ${load_s} s ..." >&2
     wrk -t1 -c64 -d"${load_s}s" --latency -s "$work/auth.lua" "http://127.0.0.1:$port$route" >"$work/$label-wrk.txt" || true
   else
@@ -80,13 +89,13 @@ trial() { # label, route ("" for idle)
   done
 }
 trial idle ""
-trial download "/api/recordings/$recording_id/download"
-trial info "/api/recordings/$recording_id"
+trial download "/api/recordings/ID/download"
+trial info "/api/recordings/ID"
 
-python3 - "$work" "$(stat -c %s "$pre_file")" <<'PY'
+python3 - "$work" "$(stat -c %s "$pre_file")" "$load_s" <<'PY'
 import json, re, sys
 from mcap.reader import make_reader
-work, file_bytes = sys.argv[1], int(sys.argv[2])
+work, file_bytes, load_s = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
 def summary(label, role):
     return json.load(open(f"{work}/{label}-{role}.json"))
 def holds(label, role):
@@ -108,8 +117,10 @@ def wrk(label):
 ok = True
 for label in ("download", "info"):
     rps, total, errors, p99 = wrk(label)
-    extra = f", {rps * file_bytes / 1e6:.1f} MB/s of recording" if label == "download" else ""
-    print(f"HTTP {label:8s}: {rps:.1f} req/s ({total} in all, {errors} not 2xx), latency p99 {p99}{extra}")
+    served = total - errors
+    extra = f", {served * file_bytes / 1e6 / load_s:.1f} MB/s of recording served" if label == "download" else ""
+    print(f"HTTP {label:8s}: {rps:.1f} req/s answered ({total} in all), {served / load_s:.1f}/s served 2xx "
+          f"({errors} refused: 429 rate, 503 busy), latency p99 {p99}{extra}")
 for role in ("master", "slave"):
     idle = summary("idle", role)["timing"]
     for label in ("idle", "download", "info"):

@@ -10,7 +10,8 @@
 //! Queries never hold up the samples that share the session: Zenoh's callback only hands a
 //! query to the answering thread through a queue of [`QUEUE_QUERIES`], and when that is full
 //! it answers 503 at once instead of blocking (Zenoh's default FIFO handler blocks the
-//! callback, and with it every sample behind it). The thread reads at most
+//! callback, and with it every sample behind it); beyond [`ServeLimits::queries_per_s`] a
+//! query is dropped there unanswered. The thread reads at most
 //! [`ServeLimits::bytes_per_s`] from disk a second, so no client, however fast, and no file,
 //! however large, costs the station more. Every reply carries the site key's tag over its key,
 //! the query's nonce and its payload (`protocol::recordings`), so that a client can tell this
@@ -45,26 +46,32 @@ pub const QUEUE_QUERIES: usize = 8;
 pub struct ServeLimits {
     /// File bytes read (and sent) a second at most, averaged over a second.
     pub bytes_per_s: f64,
+    /// Queries taken a second at most (bursts of as many); beyond it a query is dropped in
+    /// Zenoh's callback without an answer (the asker sees none), the cheapest thing to do
+    /// with it on the thread that also carries the samples.
+    pub queries_per_s: f64,
 }
 
 impl Default for ServeLimits {
-    /// 8 MiB/s: a 100 MB recording downloads in 12 s.
+    /// 8 MiB/s (a 100 MB recording downloads in 12 s) and 100 queries a second (a download
+    /// at 8 MiB/s asks 32 chunks a second).
     fn default() -> Self {
         Self {
             bytes_per_s: 8.0 * 1024.0 * 1024.0,
+            queries_per_s: 100.0,
         }
     }
 }
 
-/// A token bucket of file bytes: what the answering thread may read before it waits.
+/// A token bucket: `per_s` a second, bursts of `per_s`.
 #[derive(Debug)]
-struct ByteBudget {
+struct TokenBucket {
     per_s: f64,
     tokens: f64,
     at: std::time::Instant,
 }
 
-impl ByteBudget {
+impl TokenBucket {
     fn new(per_s: f64) -> Self {
         Self {
             per_s,
@@ -73,13 +80,27 @@ impl ByteBudget {
         }
     }
 
-    /// Waits (on the answering thread) until `bytes` may be read.
-    fn spend(&mut self, bytes: u64) {
+    fn refill(&mut self) {
         let now = std::time::Instant::now();
         self.tokens =
             (self.tokens + now.duration_since(self.at).as_secs_f64() * self.per_s).min(self.per_s);
         self.at = now;
-        self.tokens -= bytes as f64;
+    }
+
+    /// Takes `n` if they are there.
+    fn try_take(&mut self, n: f64) -> bool {
+        self.refill();
+        let ok = self.tokens >= n;
+        if ok {
+            self.tokens -= n;
+        }
+        ok
+    }
+
+    /// Takes `n`, waiting (on the answering thread) until they are there.
+    fn spend(&mut self, n: f64) {
+        self.refill();
+        self.tokens -= n;
         if self.tokens < 0.0 {
             std::thread::sleep(Duration::from_secs_f64(-self.tokens / self.per_s));
         }
@@ -294,9 +315,18 @@ impl RecordingsServer {
     ) -> Result<Self, String> {
         let base = format!("{PREFIX}/{trial}/{}/recordings", role.as_str());
         let (tx, rx) = std::sync::mpsc::sync_channel::<zenoh::query::Query>(QUEUE_QUERIES);
+        let admitted = std::sync::Mutex::new(TokenBucket::new(limits.queries_per_s));
         let queryable = session
             .declare_queryable(format!("{base}/**"))
             .callback(move |query| {
+                let admit = admitted
+                    .lock()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner)
+                    .try_take(1.0);
+                if !admit {
+                    // Over the rate: dropped unanswered (Zenoh closes the query).
+                    return;
+                }
                 if let Err(std::sync::mpsc::TrySendError::Full(query)) = tx.try_send(query) {
                     // Answered here, not queued: the thread is behind.
                     let _ = query
@@ -318,7 +348,7 @@ impl RecordingsServer {
             .name(format!("{}-recordings", role.as_str()))
             .spawn(move || {
                 let _queryable = queryable;
-                let mut budget = ByteBudget::new(limits.bytes_per_s);
+                let mut budget = TokenBucket::new(limits.bytes_per_s);
                 while !stopping.load(Ordering::Relaxed) {
                     match rx.recv_timeout(Duration::from_millis(100)) {
                         Ok(query) => answer(&files, &base, &key, &mut budget, &query),
@@ -372,7 +402,7 @@ fn answer(
     files: &RecordingsDir,
     base: &str,
     key: &OperatorKey,
-    budget: &mut ByteBudget,
+    budget: &mut TokenBucket,
     query: &zenoh::query::Query,
 ) {
     let key_expr = query.key_expr().as_str();
@@ -394,9 +424,9 @@ fn answer(
         return;
     };
     budget.spend(match &request {
-        RecordingRequest::Chunk(..) => CHUNK_BYTES,
-        RecordingRequest::Info(_) => METADATA_PREFIX_BYTES,
-        RecordingRequest::Index => 4096,
+        RecordingRequest::Chunk(..) => CHUNK_BYTES as f64,
+        RecordingRequest::Info(_) => METADATA_PREFIX_BYTES as f64,
+        RecordingRequest::Index => 4096.0,
     });
     let reply_key = format!("{base}/{}", request.key_suffix());
     let payload = match files.answer(&request) {
@@ -441,6 +471,15 @@ mod tests {
             std::mem::forget(w);
         }
         path
+    }
+
+    #[test]
+    fn the_query_bucket_admits_its_burst_then_refuses() {
+        let mut b = TokenBucket::new(100.0);
+        assert!((0..100).all(|_| b.try_take(1.0)), "a burst of 100");
+        assert!(!b.try_take(1.0), "the 101st in the same instant");
+        std::thread::sleep(Duration::from_millis(30));
+        assert!(b.try_take(1.0), "refilled at 100/s");
     }
 
     #[test]

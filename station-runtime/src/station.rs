@@ -369,7 +369,13 @@ fn recordings_serving(
             "[recording] serve_bytes_per_s = {per_s}: must be at least 65536 (one chunk in 4 s)"
         );
     }
-    Ok((key, recording::serve::ServeLimits { bytes_per_s: per_s }))
+    Ok((
+        key,
+        recording::serve::ServeLimits {
+            bytes_per_s: per_s,
+            ..recording::serve::ServeLimits::default()
+        },
+    ))
 }
 
 /// Where this run records, with the metadata every recording has (trial name and role plus

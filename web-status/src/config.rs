@@ -148,6 +148,10 @@ pub struct LimitsConfig {
     /// query a station answers from its disk).
     #[serde(default = "default_recordings_per_s")]
     pub recordings_per_s: f64,
+    /// Requests per second on the recordings reads (list, info, summary, plot) from all
+    /// clients together: what the service asks the stations, however many clients there are.
+    #[serde(default = "default_recordings_total_per_s")]
+    pub recordings_total_per_s: f64,
     /// HTTP connections open at once; beyond it new ones are closed at once. The service
     /// raises its open-file limit to fit.
     #[serde(default = "default_max_connections")]
@@ -166,6 +170,9 @@ fn default_export_decoded_bytes() -> u64 {
 }
 fn default_recordings_per_s() -> f64 {
     20.0
+}
+fn default_recordings_total_per_s() -> f64 {
+    50.0
 }
 fn default_max_connections() -> usize {
     4096
@@ -203,6 +210,7 @@ impl Default for LimitsConfig {
             export_bytes: default_export_bytes(),
             export_decoded_bytes: default_export_decoded_bytes(),
             recordings_per_s: default_recordings_per_s(),
+            recordings_total_per_s: default_recordings_total_per_s(),
             max_connections: default_max_connections(),
             header_timeout_s: default_header_timeout_s(),
             request_timeout_s: default_request_timeout_s(),
@@ -339,6 +347,10 @@ impl WebStatusConfig {
         positive("limits.heavy_per_s", self.limits.heavy_per_s)?;
         positive("limits.query_timeout_s", self.limits.query_timeout_s)?;
         positive("limits.recordings_per_s", self.limits.recordings_per_s)?;
+        positive(
+            "limits.recordings_total_per_s",
+            self.limits.recordings_total_per_s,
+        )?;
         positive("limits.header_timeout_s", self.limits.header_timeout_s)?;
         positive("limits.request_timeout_s", self.limits.request_timeout_s)?;
         if self.limits.max_connections == 0 {

@@ -44,6 +44,9 @@ use crate::registry::{Registry, StationId, StationView, TrialView};
 use crate::security::{Refusal, Security, client_ip};
 use crate::summary::RecordingSummary;
 
+/// Downloads streamed at once; a further one is told to retry (503 with `Retry-After`).
+pub const DOWNLOADS_AT_ONCE: usize = 2;
+
 /// What `/readyz` checks.
 #[derive(Debug, Default)]
 pub struct Readiness {
@@ -147,6 +150,9 @@ pub struct AppState {
     /// and a client following every listed recording's links (schemathesis did) otherwise
     /// grew the service to 10 GB.
     exports: Arc<tokio::sync::Semaphore>,
+    /// Downloads streaming at once ([`DOWNLOADS_AT_ONCE`]): each asks its station for a chunk
+    /// after chunk.
+    downloads: Arc<tokio::sync::Semaphore>,
     command_seq: Arc<AtomicU32>,
     /// The operator key commands are signed with, and the origin they name.
     operator: Option<Arc<(protocol::operator::OperatorKey, String)>>,
@@ -175,6 +181,7 @@ impl AppState {
             query_timeout: Duration::from_secs(2),
             export_bytes: 64 << 20,
             exports: Arc::new(tokio::sync::Semaphore::new(1)),
+            downloads: Arc::new(tokio::sync::Semaphore::new(DOWNLOADS_AT_ONCE)),
             command_seq: Arc::new(AtomicU32::new(0)),
             operator: None,
             loopback_hosts_only: false,
@@ -495,6 +502,11 @@ async fn download(
     Path(RecordingPath { id }): Path<RecordingPath>,
 ) -> Result<Response, ApiError> {
     let id = recording_id(&id)?;
+    let permit = s.downloads.clone().try_acquire_owned().map_err(|_| {
+        ApiError::Busy(format!(
+            "{DOWNLOADS_AT_ONCE} downloads are streaming already; retry shortly"
+        ))
+    })?;
     let client = s.recordings()?;
     let info = client.info(&id).await?;
     let total = info.entry.bytes;
@@ -503,6 +515,9 @@ async fn download(
     // reported, so a recording still being written downloads as a consistent prefix.
     let chunks = futures_util::stream::unfold((0_u64, 0_u64), move |(i, sent)| {
         let (client, id, chunks) = (client.clone(), id.clone(), info.chunks);
+        // Held while the body streams: dropped with the stream, when it ends or the client
+        // goes away.
+        let _permit = &permit;
         async move {
             if i >= chunks || sent >= total {
                 return None;
@@ -873,6 +888,14 @@ async fn guard(s: &AppState, class: Guard, mut req: Request, next: Next) -> Resp
         Guard::HeavyRead | Guard::Protected => &security.heavy_limit,
     };
     if let Err(wait_s) = limiter.take(client_ip(&req), Instant::now()) {
+        return Refusal::RateLimited(wait_s).into_response();
+    }
+    if matches!(class, Guard::RecordingsRead | Guard::HeavyRead)
+        && let Err(wait_s) = security.recordings_total.take(
+            std::net::IpAddr::V4(std::net::Ipv4Addr::UNSPECIFIED),
+            Instant::now(),
+        )
+    {
         return Refusal::RateLimited(wait_s).into_response();
     }
     let needs_token = match class {

@@ -92,7 +92,11 @@ async fn serve() -> Result<()> {
         config.limits.status_per_s,
         config.limits.heavy_per_s,
     )
-    .with_recordings(config.limits.recordings_per_s, config.auth.open_recordings);
+    .with_recordings(
+        config.limits.recordings_per_s,
+        config.limits.recordings_total_per_s,
+        config.auth.open_recordings,
+    );
     let key_path = config
         .operator
         .key_file

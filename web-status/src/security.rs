@@ -75,6 +75,9 @@ pub struct Security {
     pub heavy_limit: RateLimiter,
     /// The recordings list and info routes' limiter (each is a query a station answers).
     pub recordings_limit: RateLimiter,
+    /// Every client's recordings reads together (list, info, summary, plot): what all of them
+    /// may ask the stations a second, so that many clients do not add up to a flood.
+    pub recordings_total: RateLimiter,
     /// Whether the read-only recordings routes (list, info, summary, plot) are open without
     /// the token (`auth.open_recordings`); download and CSV always need it.
     pub open_recordings: bool,
@@ -188,14 +191,17 @@ impl Security {
             status_limit: RateLimiter::new(status_per_s),
             heavy_limit: RateLimiter::new(heavy_per_s),
             recordings_limit: RateLimiter::new(heavy_per_s),
+            recordings_total: RateLimiter::new(heavy_per_s),
             open_recordings: false,
         }
     }
 
-    /// The same with the recordings routes' rate, and whether their read-only ones are open.
+    /// The same with the recordings routes' rate per client and for all clients together,
+    /// and whether their read-only ones are open.
     #[must_use]
-    pub fn with_recordings(mut self, per_s: f64, open: bool) -> Self {
+    pub fn with_recordings(mut self, per_s: f64, total_per_s: f64, open: bool) -> Self {
         self.recordings_limit = RateLimiter::new(per_s);
+        self.recordings_total = RateLimiter::new(total_per_s);
         self.open_recordings = open;
         self
     }
