@@ -4,7 +4,12 @@
 //! | command | answer |
 //! |---|---|
 //! | `set delay=150ms,jitter=5ms` | `ok <generation>` (the compact profile syntax) |
-//! | `load /path/profile.toml` | `ok <generation>` (a TOML profile file) |
+//! | `load /path/profile.toml` | `ok <generation>` (a TOML profile file the relay reads) |
+//! | `set-json {…}` | `ok <generation>` (a whole profile as one line of JSON) |
+//!
+//! `telehaptic-relay ctl load FILE` reads the file itself, with its caller's rights, and sends
+//! it as `set-json`: the relay, which runs as an unprivileged user once its sockets are bound,
+//! need not be able to read it.
 //! | `profile` | the current profile as one line of JSON |
 //! | `stats` | every direction's figures as one line of JSON |
 //!
@@ -86,12 +91,17 @@ pub fn answer(relay: &Relay, line: &str) -> String {
             Ok(p) => apply(Ok(p)),
             Err(e) => format!("error: {}", load_refusal(Path::new(arg.trim()), &e)),
         },
+        "set-json" => apply(
+            serde_json::from_str::<ImpairmentProfile>(arg.trim())
+                .map_err(anyhow::Error::from)
+                .and_then(|p| p.validate().map(|()| p).map_err(anyhow::Error::from)),
+        ),
         "profile" => {
             serde_json::to_string(&relay.profile.get()).unwrap_or_else(|e| format!("error: {e}"))
         }
         "stats" => serde_json::to_string(&relay.registry.reports())
             .unwrap_or_else(|e| format!("error: {e}")),
-        _ => format!("error: unknown command `{cmd}` (set, load, profile, stats)"),
+        _ => format!("error: unknown command `{cmd}` (set, load, set-json, profile, stats)"),
     }
 }
 
@@ -166,8 +176,13 @@ mod tests {
         );
         std::fs::remove_file(&secret).unwrap();
         assert!(answer(&relay, "fly").contains("unknown command"));
+        let json =
+            serde_json::to_string(&"delay=33ms".parse::<ImpairmentProfile>().unwrap()).unwrap();
+        assert!(answer(&relay, &format!("set-json {json}")).starts_with("ok "));
+        assert_eq!(relay.profile.get().delay_ms, 33.0);
+        assert!(answer(&relay, "set-json {\"delay_ms\": -1}").starts_with("error: "));
         let p: serde_json::Value = serde_json::from_str(&answer(&relay, "profile")).unwrap();
-        assert_eq!(p["delay_ms"], 150.0);
+        assert_eq!(p["delay_ms"], 33.0);
         assert_eq!(answer(&relay, "stats"), "[]");
     }
 

@@ -127,7 +127,15 @@ fn main() -> Result<()> {
     match Args::parse().command {
         Command::Run(args) => run(&args),
         Command::Ctl { socket, command } => {
-            let answer = control::send(&socket, &command.join(" "))
+            // `load FILE`: read here, with the caller's rights, and sent whole.
+            let line = match command.as_slice() {
+                [verb, file] if verb == "load" => format!(
+                    "set-json {}",
+                    serde_json::to_string(&control::load_profile(std::path::Path::new(file))?)?
+                ),
+                _ => command.join(" "),
+            };
+            let answer = control::send(&socket, &line)
                 .with_context(|| format!("reaching the relay at {}", socket.display()))?;
             println!("{answer}");
             if answer.starts_with("error") {
