@@ -4,9 +4,11 @@
 //! treats the difference as a disturbance on the returning signal and estimates it against a
 //! nominal model of the remote side, which the remote DOB makes true: with robust acceleration
 //! control the slave behaves as `1/s²` from its acceleration reference (thesis Eq. 2.7,
-//! 2.20–2.23). See `../shared/research/control-anchors.md` §1.
+//! 2.20–2.23). The CDOB: Natori, Tsuji, Ohnishi, Hace and Jezernik, "Time-delay compensation
+//! by communication disturbance observer for bilateral teleoperation under time-varying
+//! delay", *IEEE TIE* 57(3):1050–1062, 2010.
 //!
-//! ## What runs where (Option A of the research note)
+//! ## What runs where
 //! - **Master** computes both acceleration references with the bilateral law, runs the nominal
 //!   slave model on the slave reference it sends, and feeds the law the *compensated* slave
 //!   state from [`Cdob::estimate`] instead of the delayed one. It sends `ẍ_s^ref` with its

@@ -23,7 +23,9 @@
 //! - [`scenario`]: the thesis's experiments in virtual time (e.g. Fig. 2-10's sine tracking);
 //! - [`timing`]: the sample period (default 0.1 ms, as in the thesis).
 //!
-//! Equation numbers in the docs refer to the thesis (`../shared/seed/000_340b216b307799e4.txt`).
+//! Equation numbers in the docs refer to the thesis this project implements: *Safety Surgery
+//! and Quantitative Pathological Evaluation Based on Haptic Technology*, Ph.D. thesis, Keio
+//! University (Ohnishi laboratory), February 2018.
 
 pub mod actuator;
 pub mod analysis;

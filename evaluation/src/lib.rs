@@ -1,5 +1,5 @@
-//! The delay-compensation evaluation (`../shared/research/control-anchors.md`, "Recommended
-//! test scenarios and metrics"): methods × network profiles × tasks × seeds, each cell a
+//! The delay-compensation evaluation (the scenarios and metrics `docs/evaluation.md` describes):
+//! methods × network profiles × tasks × seeds, each cell a
 //! virtual-time trial of the stations' own cores, and the report that answers which method
 //! keeps the surgeon's hand honest at which delay.
 //!

@@ -1,4 +1,5 @@
-//! Perceptual deadband coding for haptic data (`../shared/research/control-anchors.md` §5):
+//! Perceptual deadband coding for haptic data (Weber's law, as the haptic codecs of
+//! IEEE 1918.1.1-2024 use it):
 //! a sample is sent only when some axis has left the band of a Weber fraction `k` around what
 //! the receiver is showing (with an absolute floor near zero, where `k·|x|` vanishes), or when
 //! the heartbeat interval has passed. The receiver reconstructs between updates by holding the

@@ -1,7 +1,7 @@
 //! # protocol
 //!
 //! Everything that crosses the network between Telehaptic stations, as a library both stations
-//! and the status service use (`../shared/DESIGN.md` §6–7):
+//! and the status service use:
 //!
 //! - [`message`]: the messages and their one codec (header, postcard body, typed rejection of
 //!   anything malformed);

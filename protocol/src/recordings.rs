@@ -1,6 +1,5 @@
 //! Recordings over Zenoh: the contract between a station that keeps its recordings on its own
-//! disk and a status service on another host that lists and fetches them
-//! (`../shared/DESIGN.md` §9).
+//! disk and a status service on another host that lists and fetches them.
 //!
 //! A station answers queries on `telehaptic/<trial>/<role>/recordings/**`:
 //!

@@ -1,5 +1,6 @@
 //! Clock offset, delay and packet statistics from the timestamps piggy-backed on every sample
-//! (`../shared/research/control-anchors.md` §6): no separate clock exchange is needed.
+//! (the NTP exchange of RFC 5905, on the samples themselves): no separate clock exchange is
+//! needed.
 //!
 //! A station records when it sent each of its samples (`T1`, local clock). The peer echoes the
 //! last sequence number it received and how long it held it (`T3 − T2`), and stamps its own send

@@ -1,6 +1,6 @@
 //! # recording
 //!
-//! A station's trial recording (`../shared/DESIGN.md` §9): every control period into MCAP, the
+//! A station's trial recording: every control period into MCAP, the
 //! format Foxglove and the `mcap` Python package read.
 //!
 //! - [`record`]: what is recorded — [`PeriodRecord`](record::PeriodRecord) per period,

@@ -158,9 +158,9 @@ pub fn read_metadata_prefix(bytes: &[u8]) -> RecordingMetadata {
 }
 
 /// Writes the recording as CSV: one row per period of the state channel, the columns of
-/// [`PERIOD_FIELDS`](crate::record::PERIOD_FIELDS) in order, empty cells for nulls. A palpation
+/// [`PERIOD_FIELDS`] in order, empty cells for nulls. A palpation
 /// trial's recording has no state channel: its palpation channel is written instead, with the
-/// columns of [`PALPATION_FIELDS`](crate::record::PALPATION_FIELDS).
+/// columns of [`PALPATION_FIELDS`].
 ///
 /// # Errors
 /// A write failure.

@@ -1,5 +1,5 @@
 //! One station's control period, pure: what the live real-time thread and `telehaptic-sim`
-//! both run (`../shared/DESIGN.md` §3). No I/O, no allocation, no locks: the caller hands in
+//! both run. No I/O, no allocation, no locks: the caller hands in
 //! the newest remote sample that arrived and gets back the sample to send.
 //!
 //! ## What each station computes and sends

@@ -1,7 +1,6 @@
 //! # station-runtime
 //!
-//! What the master and slave stations share, so neither copies the other
-//! (`../shared/DESIGN.md` §2–3, §5, §8):
+//! What the master and slave stations share, so neither copies the other:
 //!
 //! - [`core`]: one station's control period, pure — sense, newest remote sample, delay
 //!   compensation, bilateral law, safety supervisor, command, outgoing sample;

@@ -1,6 +1,5 @@
 //! A live station: the [`StationCore`] on the real-time thread, the link on an I/O thread, a
-//! monitor thread for recording, status and logs, and lock-free rings between them
-//! (`../shared/DESIGN.md` §3).
+//! monitor thread for recording, status and logs, and lock-free rings between them.
 //!
 //! ```text
 //!   link thread                   RT thread (run_periodic)            monitor thread
@@ -95,7 +94,7 @@ use crate::rt::{LoopTiming, RealtimeConfig, prepare_current_thread, run_periodic
 use crate::supervisor::{FaultReason, RecordingFailureAction, SafetyState};
 
 /// The link thread's shortest poll of its transport (µs): it polls every half packet
-/// interval ([`SamplePacker::poll_interval`], 500 µs by default), never faster than this.
+/// interval (`SamplePacker::poll_interval`, 500 µs by default), never faster than this.
 /// Polling every 50 µs, its 20 000 wake-ups a second were most of its cost on the VM.
 pub const LINK_POLL_US: u64 = 100;
 /// How long a station whose recording failed holds before it ends the trial (s), under

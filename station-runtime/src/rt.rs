@@ -1,6 +1,6 @@
 //! The real-time control thread: a body run at a fixed rate on absolute deadlines of
 //! `CLOCK_MONOTONIC`, with the measured period handed to the body and timing kept in
-//! allocation-free histograms (`../shared/DESIGN.md` §3).
+//! allocation-free histograms.
 //!
 //! ## Waiting
 //! - [`WaitStrategy::Sleep`]: `clock_nanosleep(TIMER_ABSTIME)` to the deadline — leaves the

@@ -1,5 +1,5 @@
 //! The safety supervisor: an explicit state machine evaluated inside the control loop, every
-//! period, before anything reaches the actuator (`../shared/DESIGN.md` §8).
+//! period, before anything reaches the actuator (`docs/safety.md` has the rules).
 //!
 //! ```text
 //!          start            aligned       watchdog, stale data,

@@ -113,7 +113,7 @@ const OPEN_METADATA: &[(&str, Option<&[&str]>)] = &[
     ("impairment", None),
 ];
 
-/// Leaves out of `info`'s metadata what [`OPEN_METADATA`] does not name, and says what was
+/// Leaves out of `info`'s metadata what `OPEN_METADATA` does not name, and says what was
 /// left out in a `redacted` record.
 pub fn redact(info: &mut RecordingInfo) {
     let mut left_out = Vec::new();
