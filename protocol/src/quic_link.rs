@@ -16,7 +16,7 @@
 //! So a sample costs no thread hand-off on either side: with a worker thread instead, each
 //! one-way trip paid three thread wake-ups (sender's worker, receiver's worker, receiving
 //! thread) and the 1 kHz round trip measured 190 µs at p50 here, against 30 µs for blocking raw
-//! UDP (`link-latency`, see the README). The price: the link only advances while it is polled,
+//! UDP (`link-latency`, see docs/guide.md). The price: the link only advances while it is polled,
 //! so its owner (a station's link thread, never a tokio task and never the control loop) must
 //! call it at least every few milliseconds, which an I/O loop at the sample rate does anyway.
 //!

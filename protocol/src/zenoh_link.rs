@@ -20,7 +20,7 @@
 //! every Zenoh runtime over to the one `app` runtime ([`STATION_RUNTIME`]) and letting the
 //! receiving thread sleep on the queue ([`ZenohLink::samples`]) instead of spinning brought the
 //! low-latency transport to p50 91–131 µs and p99 166–208 µs at 1 kHz, p50 102–157 µs and
-//! p99 179–370 µs at 10 kHz, without drops (run-to-run spread on this VM; README has the
+//! p99 179–370 µs at 10 kHz, without drops (run-to-run spread on this VM; docs/guide.md has the
 //! table). Stations call [`use_station_runtime`] first thing in `main`.
 //!
 //! ## Samples are batched under back-pressure (not express)

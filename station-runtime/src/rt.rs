@@ -69,7 +69,7 @@ pub struct RealtimeConfig {
     /// scheduling). Default 80, applied when permitted (root, `CAP_SYS_NICE` or an `rtprio`
     /// limit); refused, the station warns and runs on. Measured here with both stations on 2
     /// cores: 0.26–0.37 % missed deadlines and p99 lateness 53–64 µs with it, 2.4–5.8 % and
-    /// > 100 µs without (README, "Live timing").
+    /// > 100 µs without (docs/performance.md).
     #[serde(default = "default_fifo_priority")]
     pub fifo_priority: u8,
     /// Lock the process's memory (`mlockall`), so page faults cannot stall the loop.

@@ -18,7 +18,7 @@
 //! watchdog of the last arrival, the tip force under its limit, the trial resumed (aligning,
 //! then engaged) with no jump, both recordings readable with every period the stations ran
 //! (counted against their summaries), and web-status showing the fault and the recovery. It
-//! prints one row of the README's drill table. Needs root (namespaces); skipped elsewhere.
+//! prints one row of the drill table in docs/guide.md. Needs root (namespaces); skipped elsewhere.
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -502,7 +502,7 @@ impl Finished {
         )
     }
 
-    /// The README table's row.
+    /// The drill table's row (docs/guide.md).
     fn report(&self, fault: &str, hold_ms: f64, recovered_s: f64, web: (f64, f64), extra: &str) {
         eprintln!(
             "| {} | {fault} | {hold_ms:.0} | {recovered_s:.2} | {:.2} / {:.2} | {extra} |",

@@ -97,7 +97,7 @@ fn station_round_trips_through_the_relay_match_each_profile() {
     }
     // The relay's own error, how late its timer released frames, is reported for every
     // direction. Sharing two cores with both stations' real-time threads it is not the
-    // bench's (`cargo bench -p telehaptic-relay`, an idle machine): the README has both.
+    // bench's (`cargo bench -p telehaptic-relay`, an idle machine): docs/guide.md has both.
     let directions = stats.as_array().unwrap();
     assert_eq!(
         directions.len(),
