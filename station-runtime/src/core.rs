@@ -28,13 +28,10 @@
 //! 1.2 µm with no jitter or loss, but every lost or late reference left it a velocity step
 //! apart from the master's model: 80 µm with them. Sending the model state removes that drift.
 //!
-//! Measured (`telehaptic-sim run --scenario deploy/scenarios/<s>.toml --compensation <m>`,
-//! 50 ms ± 5 ms, 1 % each way, 10 s, `g_c` = 1000 rad/s, `g_r` = 10 rad/s): aligned RMS error
-//! free motion / soft object / hard block, `cdob` 1.2 / 1.7 / 12.6 µm (0.4 / 0.6 / 5.9 % of the
-//! motion), `none` 5.7 / 18.7 / 98.0 µm (1.9 / 6.5 / 37 %). On the hard block the servo
-//! (0.03 kg × 10⁴ s⁻² = 300 N/m) is soft against the 5 kN/m block, so the slave lags the model
-//! while the contact force comes back one trip late. `g_r` above ~30 rad/s feeds that
-//! mismatch back through the delay (hard block 20 µm at 30, 0.52 mm at 100).
+//! On the hard block the servo (0.03 kg × 10⁴ s⁻² = 300 N/m) is soft against the 5 kN/m
+//! block, so the slave lags the model while the contact force comes back one trip late; a
+//! re-basing gain `g_r` above ~30 rad/s feeds that mismatch back through the delay
+//! (`docs/performance.md`, "CDOB tracking", has the figures).
 //!
 //! The slave plays the references out of a jitter buffer, one per period, a constant
 //! [`PLAYOUT_LAG_TICKS`] behind the newest: the master's model assumes each is applied exactly

@@ -41,25 +41,10 @@
 //! receiving control thread plays a packet out one sample a period (`samples_to_play`, from
 //! its own `[link]` setting, which both stations of a trial share), so the 4-channel law sees
 //! the remote state move every period behind a steady lag rather than jump ten periods once a
-//! millisecond; it skips none, so a `cdob` slave's playout gets every reference. (It did not
-//! change the live trial's tracking on the development VM, 20.7 µm before and 20.9 µm after
-//! on `forceps-soft`: there the loops' missed deadlines dominate.) Why: Zenoh pays per message (routing, a queue
-//! hand-off between threads, a syscall), and on the 2-core development VM one sample per put
-//! cost the link and Zenoh threads 58 % and 85 % of a core at the slave. The VM also runs
-//! under a host CPU quota (two spinning threads lose 1 % of their time in stalls of up to
-//! 100 ms, ending on a 100 ms grid): a pair near two cores of load stalls for tens of
-//! milliseconds and trips the watchdogs. Measured on loopback with debug binaries, 10 s of
-//! `deploy/scenarios/forceps-soft.toml` (`master-station`'s summary; thread CPU from
-//! `/proc/<pid>/task/*/stat` over 3 s):
-//!
-//! | samples per put, link poll | master: safety transitions, ring drops | Zenoh thread, link thread (% of a core, slave) |
-//! |---|---|---|
-//! | 1, 50 µs (two runs) | 44 and 33, 11 144 and 14 246 | 85, 58 |
-//! | 10, 100 µs (two runs) | 10 and 16, 0 | 21–25, 25 |
-//! | 10, 500 µs (loop waits by sleeping only) | 15, 0 | 16, 12 |
-//!
-//! The holds left are the VM's: in the recordings, a watchdog trip follows a 100 ms stall of
-//! the station's own control thread, or a 20 ms gap in the peer's samples. The cost is latency: a sample waits up to one
+//! millisecond; it skips none, so a `cdob` slave's playout gets every reference. Why: Zenoh
+//! pays per message (routing, a queue hand-off between threads, a syscall), and one sample per
+//! put cost the link and Zenoh threads most of a core each on two cores (`docs/performance.md`,
+//! "Samples per packet", has the measurements). The cost is latency: a sample waits up to one
 //! interval to be sent and half of one to be taken (0.45 + 0.25 ms on average at 10 kHz),
 //! against the 10–400 ms the trials inject.
 

@@ -40,12 +40,10 @@ pub enum WaitStrategy {
     Spin,
 }
 
-/// The default: sleep to 20 µs before each deadline, then spin. Measured with both stations
-/// and Zenoh on this 2-core machine (5 s at 10 kHz, idle otherwise): a 60 µs spin gave p99
-/// lateness 47–102 µs with 1.0–1.3 % missed, but the two spinning loops starved Zenoh's thread
-/// until the master's 20 ms watchdog tripped (engaged only 48 % of the run); 20 µs gave p99
-/// 107–119 µs with 1.9–2.5 % missed and the link healthy (engaged 96 %, 99.6 % of samples
-/// received). A lost link is a safety event, a late period is not: 20 µs.
+/// The default: sleep to 20 µs before each deadline, then spin. A longer spin keeps better
+/// time but starves Zenoh's thread on a machine with as many cores as loops, and a lost link
+/// is a safety event while a late period is not (`docs/performance.md`, "Spin before the
+/// deadline", has the measurements).
 impl Default for WaitStrategy {
     fn default() -> Self {
         Self::SleepThenSpin { spin_us: 20 }
