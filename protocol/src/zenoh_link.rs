@@ -297,7 +297,8 @@ fn check_endpoints(
 }
 
 /// Whether `host:port` names this host only (127.0.0.0/8, `::1`, `localhost`).
-fn is_loopback(address: &str) -> bool {
+#[must_use]
+pub fn is_loopback(address: &str) -> bool {
     let host = address.rsplit_once(':').map_or(address, |(h, _)| h);
     let host = host.trim_start_matches('[').trim_end_matches(']');
     host == "localhost"

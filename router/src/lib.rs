@@ -132,13 +132,7 @@ fn is_loopback_endpoint(endpoint: &str) -> bool {
         return false;
     };
     // Endpoint metadata and configuration follow `?` and `#`.
-    let address = address.split(['?', '#']).next().unwrap_or_default();
-    let host = address.rsplit_once(':').map_or(address, |(h, _)| h);
-    let host = host.trim_start_matches('[').trim_end_matches(']');
-    host == "localhost"
-        || host
-            .parse::<std::net::IpAddr>()
-            .is_ok_and(|ip| ip.is_loopback())
+    protocol::zenoh_link::is_loopback(address.split(['?', '#']).next().unwrap_or_default())
 }
 
 /// The router's Zenoh configuration: `file` (JSON5; Zenoh's defaults if none), then each
