@@ -25,6 +25,19 @@ pub const DEFAULT_IDLE_EXPIRY: Duration = Duration::from_secs(30);
 /// checking whether its client was forgotten.
 const SWEEP: Duration = Duration::from_millis(250);
 
+/// A receive that found nothing to relay: the read timeout (time to sweep or to check
+/// whether the client was forgotten), a signal, or an ICMP refusal of an earlier send (what
+/// the network would do too). Anything else ends the socket's reader.
+fn is_quiet(e: &std::io::Error) -> bool {
+    matches!(
+        e.kind(),
+        std::io::ErrorKind::WouldBlock
+            | std::io::ErrorKind::TimedOut
+            | std::io::ErrorKind::Interrupted
+            | std::io::ErrorKind::ConnectionRefused
+    )
+}
+
 /// A client being relayed: where it goes, and when it was last heard of.
 struct Client {
     forward: crate::Direction,
@@ -92,17 +105,7 @@ fn serve(
     loop {
         let received = match listen.recv_from(&mut buf) {
             Ok(r) => Some(r),
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock
-                        | std::io::ErrorKind::TimedOut
-                        | std::io::ErrorKind::Interrupted
-                        | std::io::ErrorKind::ConnectionRefused
-                ) =>
-            {
-                None
-            }
+            Err(e) if is_quiet(&e) => None,
             Err(e) => return Err(e),
         };
         let now = relay.clock.now_ns();
@@ -187,14 +190,7 @@ fn open_client(
                     }
                     // Anyone else writing to this socket is not the peer.
                     Ok(_) => {}
-                    Err(e)
-                        if matches!(
-                            e.kind(),
-                            std::io::ErrorKind::ConnectionRefused
-                                | std::io::ErrorKind::WouldBlock
-                                | std::io::ErrorKind::TimedOut
-                                | std::io::ErrorKind::Interrupted
-                        ) => {}
+                    Err(e) if is_quiet(&e) => {}
                     Err(e) => {
                         eprintln!("telehaptic-relay: udp {upstream} -> {client} stopped: {e}");
                         return;
