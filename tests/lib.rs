@@ -191,8 +191,8 @@ impl StationPair {
     /// If building or writing fails.
     #[must_use]
     pub fn new(tag: &str) -> Self {
-        let master_bin = workspace_binary("master-station", "master-station");
-        let slave_bin = workspace_binary("slave-station", "slave-station");
+        let master_bin = workspace_binary("station", "master-station");
+        let slave_bin = workspace_binary("station", "slave-station");
         let dir = std::env::temp_dir().join(format!("telehaptic-{tag}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("test directory");

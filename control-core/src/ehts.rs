@@ -18,7 +18,6 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::actuator::FrictionModel;
-use crate::environment::Environment;
 use crate::error::{DesignError, positive};
 
 /// A transmission liquid.
@@ -219,39 +218,6 @@ impl EhtsTransmission {
     #[must_use]
     pub fn tip_position_m(&self, input_position_m: f64) -> f64 {
         self.geometry.gamma() * input_position_m
-    }
-
-    /// What the input actuator feels when the tip touches `tip`: the tip's reaction scaled by
-    /// `γ` plus the velocity head. Use it as the actuator's environment and put
-    /// [`EhtsTransmission::losses`] into its friction, so static friction sticks exactly.
-    #[must_use]
-    pub fn load_with_tip<E: Environment>(&self, tip: E) -> EhtsLoad<E> {
-        EhtsLoad {
-            transmission: *self,
-            tip,
-        }
-    }
-}
-
-/// An EHTS with an environment at its tip, seen from the input actuator.
-#[derive(Debug, Clone, PartialEq)]
-pub struct EhtsLoad<E> {
-    transmission: EhtsTransmission,
-    tip: E,
-}
-
-impl<E> EhtsLoad<E> {
-    /// The environment at the tip.
-    pub fn tip(&mut self) -> &mut E {
-        &mut self.tip
-    }
-}
-
-impl<E: Environment> Environment for EhtsLoad<E> {
-    fn reaction_force(&mut self, position: f64, velocity: f64) -> f64 {
-        let g = self.transmission.geometry.gamma();
-        let tip_force = self.tip.reaction_force(g * position, g * velocity);
-        g * tip_force + self.transmission.velocity_head_force_n(velocity)
     }
 }
 

@@ -48,7 +48,7 @@ pub enum DesignError {
 }
 
 /// Checks that `value` is finite and strictly positive.
-pub(crate) fn positive(field: &'static str, value: f64) -> Result<f64, DesignError> {
+pub fn positive(field: &'static str, value: f64) -> Result<f64, DesignError> {
     if !value.is_finite() {
         Err(DesignError::NotFinite { field, value })
     } else if value <= 0.0 {
@@ -59,7 +59,7 @@ pub(crate) fn positive(field: &'static str, value: f64) -> Result<f64, DesignErr
 }
 
 /// Checks that `value` is finite and not negative.
-pub(crate) fn non_negative(field: &'static str, value: f64) -> Result<f64, DesignError> {
+pub fn non_negative(field: &'static str, value: f64) -> Result<f64, DesignError> {
     if !value.is_finite() {
         Err(DesignError::NotFinite { field, value })
     } else if value < 0.0 {
@@ -70,7 +70,7 @@ pub(crate) fn non_negative(field: &'static str, value: f64) -> Result<f64, Desig
 }
 
 /// Checks that `value` is finite.
-pub(crate) fn finite(field: &'static str, value: f64) -> Result<f64, DesignError> {
+pub fn finite(field: &'static str, value: f64) -> Result<f64, DesignError> {
     if value.is_finite() {
         Ok(value)
     } else {

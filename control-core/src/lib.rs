@@ -1,12 +1,13 @@
 //! # control-core
 //!
-//! The physics and control of Telehaptic, pure and deterministic: no I/O, no threads, no
-//! allocation in any `step`. It implements chapter 2 of the thesis this project builds on
+//! The control of Telehaptic, pure and deterministic: no I/O, no threads, no allocation in any
+//! `step`, and no simulation (the simulated plants are the `plant` crate's). It implements chapter 2 of the thesis this project builds on
 //! (acceleration-based motion control with disturbance and reaction-force observers) and the
 //! frequency-domain analysis a researcher needs to tune those observers before running them.
 //!
-//! - [`actuator`]: simulated linear and geared rotary actuators (Eq. 2.1–2.10, 2.18–2.21);
-//! - [`environment`]: what the actuator touches (free space, Kelvin–Voigt, Eq. 2.63);
+//! - [`actuator`]: actuator parameters: linear and geared rotary, friction and losses, gravity,
+//!   parameter variation (Eq. 2.1–2.10, 2.18–2.21);
+//! - [`device`]: the device a station controls (a trait: sensor in, current out);
 //! - [`observer`]: minimum- and full-order DOB and RFOB (Eq. 2.24–2.33, 2.48–2.49, 2.60–2.62);
 //! - [`control`]: acceleration, position and force control (Eq. 2.11–2.17);
 //! - [`ehts`]: the electro-hydraulic transmission, its losses and their identification
@@ -19,8 +20,7 @@
 //! - [`passivity`]: the time-domain passivity observer and controller on the network;
 //! - [`analysis`]: polynomials, Routh–Hurwitz, frequency responses, peaks and cut-offs of the
 //!   DOB, position and force loops (Eq. 2.34–2.57, 2.64–2.65);
-//! - [`rig`]: a delay-free bilateral rig (master, EHTS slave, environment) in virtual time;
-//! - [`scenario`]: the thesis's experiments in virtual time (e.g. Fig. 2-10's sine tracking);
+//! - [`pipeline`]: the bilateral station's observers and law as Table 4.3 builds them;
 //! - [`timing`]: the sample period (default 0.1 ms, as in the thesis).
 //!
 //! Equation numbers in the docs refer to the thesis this project implements: *Safety Surgery
@@ -32,15 +32,14 @@ pub mod analysis;
 pub mod bilateral;
 pub mod compensation;
 pub mod control;
+pub mod device;
 pub mod ehts;
-pub mod environment;
 pub mod error;
 pub mod forceps;
 pub mod measurement_rig;
 pub mod observer;
 pub mod passivity;
-pub mod rig;
-pub mod scenario;
+pub mod pipeline;
 pub mod timing;
 pub mod wave;
 

@@ -26,6 +26,11 @@ use crate::actuator::FrictionModel;
 use crate::error::{DesignError, positive};
 use crate::timing::SamplePeriod;
 
+/// The longest gap between two samples an observer integrates over, in control periods: a
+/// longer stall of the loop is integrated as this long (the simulated plants cap their gap at
+/// the same figure, so the two agree about how far a device moved).
+pub const MAX_GAP_PERIODS: f64 = 100.0;
+
 /// What the controller believes about the actuator: nominal inertia `M_n` and force (torque)
 /// constant `K_tn` (Eq. 2.18–2.19).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -410,8 +415,8 @@ impl<const N: usize> DiscreteObserver<N> {
     /// than the table's `16·nominal` is covered in equal sub-steps within the table, the
     /// position interpolated linearly between the two samples (which is what the first-order
     /// hold assumes, so sub-stepping changes nothing but the interpolation error) and the force
-    /// held, up to [`crate::actuator::MAX_ADVANCE_PERIODS`] periods, as far as the simulated
-    /// plant moves in one gap. Periods below `nominal/4` use that end of the table; a
+    /// held, up to [`MAX_GAP_PERIODS`] periods (a simulated plant integrates no longer a gap
+    /// either). Periods below `nominal/4` use that end of the table; a
     /// non-finite or non-positive one, the nominal period. No allocation.
     ///
     /// Before the sub-steps, a 4.2 ms stall of a live master (42 periods) was integrated as
@@ -429,7 +434,7 @@ impl<const N: usize> DiscreteObserver<N> {
         if !(ratio.is_finite() && ratio > 0.0) || (ratio - 1.0).abs() <= 1e-9 {
             return self.update(force_n, position_m);
         }
-        let ratio = ratio.min(crate::actuator::MAX_ADVANCE_PERIODS);
+        let ratio = ratio.min(MAX_GAP_PERIODS);
         let top = period_table_ratio(PERIOD_TABLE_LEN - 1);
         let substeps = (ratio / top).ceil().max(1.0);
         let step = self.interpolated(ratio / substeps);

@@ -5,12 +5,11 @@
 use control_core::analysis::closed_form::{
     full_order_cosensitivity_magnitude, full_order_peak, min_order_mode, min_order_well_damped,
 };
-use control_core::analysis::loops::{dob_loop, force_loop, position_loop};
+use control_core::analysis::loops::{EnvironmentImpedance, dob_loop, force_loop, position_loop};
 use control_core::analysis::response::log_space;
 use control_core::analysis::stability::routh_hurwitz;
 use control_core::analysis::{ClosedLoop, Mismatch, ObserverTransfer, Polynomial};
 use control_core::control::{ForceGain, PdGains};
-use control_core::environment::KelvinVoigt;
 use control_core::observer::{FullOrderGains, ObserverModel};
 use nalgebra::Complex;
 
@@ -168,7 +167,10 @@ fn full_order_peak_agrees_with_eq_2_45_2_46() {
 fn sensitivity_and_cosensitivity_sum_to_one() {
     // Eq. 2.36 for every loop kind.
     let gains = FullOrderGains::from_crossovers(300.0, None, 550.0).unwrap();
-    let env = KelvinVoigt::new(500.0, 20.0, 0.0).unwrap();
+    let env = EnvironmentImpedance {
+        stiffness_n_per_m: 500.0,
+        damping_n_s_per_m: 20.0,
+    };
     let loops = [
         dob_loop(&min_tf(289.0, 578.0), Mismatch::NONE).unwrap(),
         dob_loop(&full_tf(gains), Mismatch::from_xi(1.3)).unwrap(),
@@ -225,7 +227,10 @@ fn min_order_force_loop_tends_to_eq_2_65() {
         (100.0, 2000.0, 20.0),
         (1.0, 500.0, 1000.0),
     ] {
-        let env = KelvinVoigt::new(k_env, d_env, 0.0).unwrap();
+        let env = EnvironmentImpedance {
+            stiffness_n_per_m: k_env,
+            damping_n_s_per_m: d_env,
+        };
         let tf = min_tf(g, g_pd);
         let cl = force_loop(&tf, &tf, ForceGain { kf }, &env, Mismatch::NONE);
         let cf = kf / M_N;
@@ -249,7 +254,10 @@ fn force_loop_peak_grows_with_force_gain_as_in_fig_2_13() {
     // against Table 2.3 case 1.
     let gains = FullOrderGains::from_crossovers(300.0, None, 550.0).unwrap();
     let (dob, rfob) = (full_tf(gains), full_rfob_tf(gains));
-    let env = KelvinVoigt::new(500.0, 20.0, 0.0).unwrap();
+    let env = EnvironmentImpedance {
+        stiffness_n_per_m: 500.0,
+        damping_n_s_per_m: 20.0,
+    };
     let report = |kf: f64| force_loop(&dob, &rfob, ForceGain { kf }, &env, Mismatch::NONE).report();
     let peaks: Vec<f64> = [2.0, 5.0, 10.0]
         .iter()

@@ -9,19 +9,19 @@ use std::io::Write;
 use anyhow::{Context, Result, bail, ensure};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use control_core::SamplePeriod;
-use control_core::analysis::loops::{dob_loop, force_loop, position_loop};
+use control_core::analysis::loops::{EnvironmentImpedance, dob_loop, force_loop, position_loop};
 use control_core::analysis::stability::routh_hurwitz;
 use control_core::analysis::{ClosedLoop, FrequencyPoint, LoopReport, Mismatch, ObserverTransfer};
 use control_core::bilateral::{BilateralGains, ModalRealization, Scaling};
 use control_core::control::{ForceGain, PdGains};
 use control_core::ehts::{EhtsTransmission, ThrustWire};
-use control_core::environment::KelvinVoigt;
 use control_core::forceps::SliderCrank;
 use control_core::observer::{
     FullOrderDob, FullOrderGains, MinOrderDob, ObserverModel, PseudoDifferentiator,
 };
-use control_core::rig::{Instrument, RigConfig, RigEnvironment, run_rig};
-use control_core::scenario::{SineTracking, TrackingResult};
+use control_core::pipeline::Instrument;
+use plant::experiment::{SineTracking, TrackingResult};
+use plant::rig::{RigConfig, RigEnvironment, run_rig};
 use serde::Serialize;
 
 #[derive(Parser)]
@@ -135,7 +135,7 @@ enum Command {
         #[arg(long, default_value_t = 1.0, value_parser = positive)]
         beta: f64,
         /// Common-mode force gain K_f (m/s² per N).
-        #[arg(long, default_value_t = control_core::rig::RIG_FORCE_GAIN_M_S2_PER_N, value_parser = non_negative)]
+        #[arg(long, default_value_t = control_core::pipeline::RIG_FORCE_GAIN_M_S2_PER_N, value_parser = non_negative)]
         kf: f64,
         /// Operator motion frequency (Hz); default the thesis's (0.71 forceps, 1.4 probe).
         #[arg(long, value_parser = positive)]
@@ -575,7 +575,13 @@ fn build_loop(
         LoopKind::Force => {
             let kf = force.kf.context("--loop force needs --kf <gain>")?;
             let k_env = force.k_env.context("--loop force needs --k-env <N/m>")?;
-            let env = KelvinVoigt::new(k_env, force.d_env, 0.0)?;
+            let env = EnvironmentImpedance {
+                stiffness_n_per_m: control_core::error::non_negative("stiffness_n_per_m", k_env)?,
+                damping_n_s_per_m: control_core::error::non_negative(
+                    "damping_n_s_per_m",
+                    force.d_env,
+                )?,
+            };
             force_loop(&design.dob, &design.rfob, ForceGain { kf }, &env, mismatch)
         }
     })

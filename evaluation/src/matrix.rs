@@ -1,7 +1,7 @@
 //! The evaluation matrix: which methods, network profiles, tasks and seeds to cross, read from
 //! TOML (`deploy/scenarios/matrix.toml`, `deploy/scenarios/matrix-small.toml`), and its run.
 //!
-//! Every cell is one virtual-time trial ([`station_runtime::sim::run`]): the same station cores
+//! Every cell is one virtual-time trial ([`sim::trial::run`]): the same station cores
 //! the live stations run, over an in-memory link impaired by the profile in each direction.
 //! Cells are independent and deterministic for their seed, so they run on as many threads as
 //! there are cores and the results come back in the matrix's order, identical from run to run.
@@ -10,12 +10,13 @@ use std::str::FromStr;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use control_core::environment::OperatorHand;
-use control_core::rig::{Instrument, RigConfig, RigEnvironment};
+use control_core::pipeline::Instrument;
+use plant::environment::OperatorHand;
+use plant::rig::{RigConfig, RigEnvironment};
 use protocol::impair::ImpairmentProfile;
 use serde::Deserialize;
+use sim::trial::{SampleDeadband, TrialMetrics, VirtualTrial};
 use station_runtime::core::{Compensation, PassivityConfig};
-use station_runtime::sim::{SampleDeadband, TrialMetrics, VirtualTrial};
 use station_runtime::supervisor::SafetyLimits;
 
 /// A matrix file.
@@ -214,7 +215,7 @@ pub enum MatrixError {
         /// Which cell.
         cell: String,
         /// Why.
-        source: station_runtime::sim::SimError,
+        source: sim::trial::SimError,
     },
 }
 
@@ -450,11 +451,9 @@ impl Matrix {
                     loop {
                         let i = next.fetch_add(1, Ordering::Relaxed);
                         let Some(cell) = cells.get(i) else { break };
-                        let r = station_runtime::sim::run(&trials[i]).map_err(|source| {
-                            MatrixError::Trial {
-                                cell: self.cell_name(cell),
-                                source,
-                            }
+                        let r = sim::trial::run(&trials[i]).map_err(|source| MatrixError::Trial {
+                            cell: self.cell_name(cell),
+                            source,
                         });
                         results.lock().unwrap_or_else(|e| e.into_inner())[i] = Some(r);
                         progress(cell);
@@ -541,7 +540,7 @@ mod tests {
             "a deadband cell cannot run live"
         );
         let scenario = m.scenario_toml(&cells[0]).unwrap();
-        let parsed = station_runtime::scenario::Scenario::from_toml(&scenario).unwrap();
+        let parsed = sim::scenario::Scenario::from_toml(&scenario).unwrap();
         let live = parsed.virtual_trial().unwrap();
         let virtual_trial = m.trial(&cells[0]).unwrap();
         assert_eq!(live.impairment, virtual_trial.impairment, "{scenario}");

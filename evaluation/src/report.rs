@@ -10,10 +10,11 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
-use control_core::environment::OperatorHand;
-use control_core::rig::{Instrument, RigEnvironment};
+use control_core::pipeline::Instrument;
+use plant::environment::OperatorHand;
+use plant::rig::RigEnvironment;
 use protocol::impair::Loss;
-use station_runtime::sim::TrialMetrics;
+use sim::trial::TrialMetrics;
 use station_runtime::supervisor::SafetyState;
 
 use crate::matrix::{CellResult, Matrix, MatrixError};

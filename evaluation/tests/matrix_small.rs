@@ -18,7 +18,7 @@ fn cell<'a>(
     results: &'a [CellResult],
     method: &str,
     profile: &str,
-) -> &'a station_runtime::sim::TrialMetrics {
+) -> &'a sim::trial::TrialMetrics {
     &results
         .iter()
         .find(|r| {
@@ -28,7 +28,7 @@ fn cell<'a>(
         .metrics
 }
 
-fn aligned_pct(m: &station_runtime::sim::TrialMetrics) -> f64 {
+fn aligned_pct(m: &sim::trial::TrialMetrics) -> f64 {
     100.0 * m.position_rms_error_aligned_m / m.motion_amplitude_m
 }
 

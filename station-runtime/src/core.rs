@@ -60,14 +60,14 @@
 
 use control_core::bilateral::{ModalBilateral, Role, SideState};
 use control_core::compensation::{Cdob, EchoedState};
+use control_core::device::Device;
 use control_core::passivity::{TdpaOutput, TdpaPort};
-use control_core::rig::RigSide;
+use control_core::pipeline::{BilateralPipeline, StationSide};
 use control_core::wave::{WaveMaster, WaveParams, WaveSlave};
 use nalgebra::SVector;
 use protocol::{Axes, SafetyFlags, Sample, SlaveReference};
 use serde::{Deserialize, Serialize};
 
-use crate::device::Device;
 use crate::supervisor::{FaultReason, SafetyState, Supervisor, SupervisorInputs};
 
 /// Which delay compensation a trial uses.
@@ -420,7 +420,7 @@ impl WaveEnd {
 pub struct StationCore<D> {
     role: Role,
     device: D,
-    side: RigSide,
+    side: StationSide,
     law: ModalBilateral<1>,
     supervisor: Supervisor,
     hold: HoldGains,
@@ -490,7 +490,7 @@ impl<D: Device> StationCore<D> {
     pub fn new(
         role: Role,
         device: D,
-        side: RigSide,
+        side: StationSide,
         law: ModalBilateral<1>,
         supervisor: Supervisor,
         hold: HoldGains,
@@ -1005,27 +1005,22 @@ impl<D: Device> StationCore<D> {
 /// The CDOB's reference history: 0.82 s of round trip at 10 kHz.
 pub const CDOB_HISTORY_TICKS: usize = 8192;
 
-/// Both stations' cores on the simulated rig devices for `rig`, with `compensation` and
-/// `limits`: what `telehaptic-sim` runs in one process and each station process runs half of.
+/// Both stations' cores on `master` and `slave`, with the observers and law of `pipeline`,
+/// `compensation` and `limits`: what `telehaptic-sim` runs in one process and each station
+/// process runs half of.
 ///
 /// # Errors
-/// Refused rig, compensator or limit parameters.
-pub fn simulated_cores(
-    rig: &control_core::rig::RigConfig,
+/// Refused compensator or limit parameters.
+pub fn station_pair<M: Device, S: Device>(
+    pipeline: BilateralPipeline,
+    master_device: M,
+    slave_device: S,
     compensation: Compensation,
     passivity: PassivityConfig,
     limits: crate::supervisor::SafetyLimits,
-) -> Result<
-    (
-        StationCore<crate::device::SimulatedMaster>,
-        StationCore<crate::device::SimulatedSlave>,
-    ),
-    BuildError,
-> {
-    use crate::device::{SimulatedMaster, SimulatedSlave};
+) -> Result<(StationCore<M>, StationCore<S>), BuildError> {
     let period = control_core::SamplePeriod::THESIS;
     let dt = period.as_secs();
-    let parts = control_core::rig::RigParts::build(rig)?;
     let wave = |master: bool| -> Result<Option<WaveEnd>, control_core::DesignError> {
         let Compensation::Wave {
             impedance_n_s_m,
@@ -1063,9 +1058,9 @@ pub fn simulated_cores(
     let tdpa = TdpaPort::new(dt, controller, passivity.max_damping_n_s_m)?;
     let master = StationCore::new(
         Role::Master,
-        SimulatedMaster::new(parts.master_plant, parts.operator),
-        parts.master,
-        parts.law,
+        master_device,
+        pipeline.master,
+        pipeline.law,
         Supervisor::new(limits)?,
         HoldGains::TABLE_4_3,
         ChannelCompensators {
@@ -1076,9 +1071,9 @@ pub fn simulated_cores(
     );
     let slave = StationCore::new(
         Role::Slave,
-        SimulatedSlave::new(parts.slave_plant, parts.slave_load, parts.gamma),
-        parts.slave,
-        parts.law,
+        slave_device,
+        pipeline.slave,
+        pipeline.law,
         Supervisor::new(limits)?,
         HoldGains::TABLE_4_3,
         ChannelCompensators {

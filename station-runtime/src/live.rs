@@ -72,11 +72,11 @@ use recording::writer::{FLUSH_INTERVAL, RecordingMetadata, RecordingWriter};
 use serde::Serialize;
 
 use crate::core::{PeriodOutput, StationCore};
-use crate::device::Device;
 use crate::handshake::{Handshake, HandshakeEvent, reason_name};
 use crate::histogram::DurationHistogram;
 use crate::rt::{LoopTiming, RealtimeConfig, prepare_current_thread, run_periodic};
 use crate::supervisor::{FaultReason, RecordingFailureAction, SafetyState};
+use control_core::device::Device;
 
 /// The link thread's shortest poll of its transport (µs): it polls every half packet
 /// interval (`SamplePacker::poll_interval`, 500 µs by default), never faster than this.
@@ -193,8 +193,8 @@ pub struct TimingSummary {
     pub missed_fraction: f64,
 }
 
-impl TimingSummary {
-    pub(crate) fn from(t: &LoopTiming) -> Self {
+impl From<&LoopTiming> for TimingSummary {
+    fn from(t: &LoopTiming) -> Self {
         let us = |ns: u64| ns as f64 / 1e3;
         let periods = t.step.count();
         Self {
@@ -794,7 +794,7 @@ fn period_record(
     clock: &crate::rt::PeriodClock,
     out: &PeriodOutput,
     reason: Option<FaultReason>,
-    truth: crate::device::SimulatedTruth,
+    truth: control_core::device::SimulatedTruth,
 ) -> PeriodRecord {
     PeriodRecord {
         time_ns: clock.monotonic_ns,
@@ -1389,7 +1389,8 @@ where
 }
 
 /// `master` or `slave`.
-pub(crate) fn role_name(role: Role) -> &'static str {
+#[must_use]
+pub fn role_name(role: Role) -> &'static str {
     match role {
         Role::Master => "master",
         Role::Slave => "slave",
@@ -1409,10 +1410,12 @@ pub fn wire_role(role: Role) -> protocol::Role {
 mod tests {
     use super::*;
 
-    use crate::core::{Compensation, PassivityConfig, simulated_cores};
+    use crate::core::{Compensation, PassivityConfig, station_pair};
     use crate::handshake::PROTOCOL_VERSION;
     use crate::supervisor::SafetyLimits;
-    use control_core::rig::{Instrument, RigConfig, RigEnvironment};
+    use control_core::pipeline::Instrument;
+    use plant::device::{SimulatedMaster, SimulatedSlave, simulated_devices};
+    use plant::rig::{RigConfig, RigEnvironment};
     use protocol::LinkError;
     use protocol::memory::MemoryLink;
 
@@ -1536,12 +1539,16 @@ mod tests {
         assert_eq!(samples_to_play(4, 0), 4);
     }
 
-    fn cores() -> (
-        StationCore<crate::device::SimulatedMaster>,
-        StationCore<crate::device::SimulatedSlave>,
-    ) {
-        simulated_cores(
-            &RigConfig::thesis(Instrument::Forceps, RigEnvironment::Soft),
+    fn cores() -> (StationCore<SimulatedMaster>, StationCore<SimulatedSlave>) {
+        let (pipeline, master, slave) = simulated_devices(&RigConfig::thesis(
+            Instrument::Forceps,
+            RigEnvironment::Soft,
+        ))
+        .unwrap();
+        station_pair(
+            pipeline,
+            master,
+            slave,
             Compensation::None,
             PassivityConfig::default(),
             SafetyLimits::default(),

@@ -304,8 +304,8 @@ fn live_trial(
 ) -> (
     serde_json::Value,
     serde_json::Value,
-    station_runtime::metrics::TrackingMetrics,
-    station_runtime::sim::VirtualTrial,
+    sim::metrics::TrackingMetrics,
+    sim::trial::VirtualTrial,
 ) {
     let scenario_arg = scenario.to_str().unwrap();
     let common = [&["--scenario", scenario_arg][..], args].concat();
@@ -326,10 +326,10 @@ fn live_trial(
         read_recording(&recordings(&pair.dir, "master")[0]).unwrap(),
         read_recording(&recordings(&pair.dir, "slave")[0]).unwrap(),
     );
-    let mut sc = station_runtime::scenario::Scenario::from_file(scenario).unwrap();
+    let mut sc = sim::scenario::Scenario::from_file(scenario).unwrap();
     sc.seconds = f64::from(seconds);
     let trial = sc.virtual_trial().unwrap();
-    let scaling = station_runtime::core::simulated_cores(
+    let scaling = sim::simulated_cores(
         &trial.rig,
         trial.compensation,
         trial.passivity,
@@ -338,9 +338,7 @@ fn live_trial(
     .unwrap()
     .0
     .scaling();
-    let live =
-        station_runtime::metrics::from_recordings(&rm, &rs, scaling.alpha, scaling.beta, 1.0)
-            .unwrap();
+    let live = sim::metrics::from_recordings(&rm, &rs, scaling.alpha, scaling.beta, 1.0).unwrap();
     (m, s, live, trial)
 }
 
@@ -405,7 +403,7 @@ fn a_live_cdob_trial_under_fifty_ms_jitter_and_loss_tracks_within_five_percent()
             fault_context(&r)
         );
     }
-    let none = station_runtime::sim::run(&trial).unwrap();
+    let none = sim::trial::run(&trial).unwrap();
     assert_eq!(
         trial.compensation.name(),
         "none",
@@ -439,7 +437,7 @@ fn a_live_trial_and_its_virtual_time_twin_agree_on_tracking() {
     // The twin: the same scenario in virtual time over a link with the live one-way latency.
     let one_way_ms = m["rtt_p50_us"].as_f64().unwrap() / 2e3;
     trial.impairment = format!("delay={one_way_ms:.3}ms").parse().unwrap();
-    let twin = station_runtime::sim::run(&trial).unwrap();
+    let twin = sim::trial::run(&trial).unwrap();
     let tolerance = (0.1 * twin.position_rms_error_aligned_m).max(0.01 * twin.motion_amplitude_m);
     assert!(
         (live.aligned_rms_m - twin.position_rms_error_aligned_m).abs() <= tolerance,

@@ -87,7 +87,7 @@ fn a_recorded_cohort_is_analysed_by_the_cli_and_summarised_by_web_status() {
         "sensor = \"fts-100\"\nseed = 4\n[protocol]\nmax_deformation_m = 100e-6\npoints_m = [[0.0, 0.0, 0.0]]\n\
          [[cohorts]]\npreset = \"tubule-control\"\nn = 2\n[[cohorts]]\npreset = \"tubule-crypt\"\nn = 2\n",
     );
-    let slave = workspace_binary("slave-station", "slave-station");
+    let slave = workspace_binary("station", "slave-station");
     let summary = json_of(
         Command::new(&slave)
             .args(["--palpation"])

@@ -15,7 +15,6 @@ use nalgebra::DMatrix;
 
 use super::polynomial::Polynomial;
 use crate::control::{ForceGain, PdGains};
-use crate::environment::KelvinVoigt;
 use crate::observer::ObserverModel;
 
 /// Relative tolerance for "this coefficient is zero" when removing roots at the origin.
@@ -226,6 +225,16 @@ pub fn position_loop(
     ClosedLoop::from_open_loop(&num, &den, observer.frequency_scale_rad_s())
 }
 
+/// The environment the force loop closes on, as an impedance (Eq. 2.63 with a still surface):
+/// `f = K_env q + D_env q̇` in contact.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EnvironmentImpedance {
+    /// `K_env` (N/m).
+    pub stiffness_n_per_m: f64,
+    /// `D_env` (N·s/m).
+    pub damping_n_s_per_m: f64,
+}
+
 /// Force control with a DOB and an RFOB against a Kelvin–Voigt environment in contact
 /// (Eq. 2.63–2.65). The control law is `F = K_f (f_cmd − f̂) + d̂` (see
 /// [`crate::control::ForceGain`]); the co-sensitivity is the thesis's `T^fc = f̂ / f_cmd`
@@ -243,7 +252,7 @@ pub fn force_loop(
     dob: &ObserverTransfer,
     rfob: &ObserverTransfer,
     gain: ForceGain,
-    env: &KelvinVoigt,
+    env: &EnvironmentImpedance,
     mismatch: Mismatch,
 ) -> ClosedLoop {
     let kf = gain.kf;

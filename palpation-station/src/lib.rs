@@ -1,0 +1,1088 @@
+//! The slave station's palpation trial (thesis chapter 5): the measurement device — a VCM
+//! pushing a probe with a micro force sensor, and an XYZ stage under the specimen — runs the
+//! measurement protocol of [`palpation::protocol`] on the control thread, and the trial is
+//! recorded like any other (MCAP, on the `/palpation` channel, with the specimens' models in
+//! the `palpation` metadata).
+//!
+//! ```text
+//!   PalpationRig (device trait)          PalpationCore::step, every period
+//!   ┌─────────────────────────────┐      ┌───────────────────────────────────────────────┐
+//!   │ probe VCM: position, current│ ───► │ Measurement::step: safety, phase, targets      │
+//!   │ force sensor: reading       │      │ probe: PD + min-order DOB (Table 5.1), clamp   │
+//!   │ stage L1 L2 R1: joints, I   │ ◄─── │ stage: work-space PD + J⁻¹ + DOBs (Table 5.7)  │
+//!   └─────────────────────────────┘      │ record every `record_every` periods            │
+//!                                        └───────────────────────────────────────────────┘
+//! ```
+//!
+//! The simulated rig is the thesis's models: Table 5.1's VCM pushing a
+//! [`palpation::tissue::Specimen`] through [`TissueContact`] (the adapter from the tissue model
+//! to `control_core`'s [`Environment`], so the `palpation` crate stays free of control code),
+//! the sensor of Table 5.2 or 5.6, and the stage of Table 5.7 carrying a spherical specimen
+//! whose surface lies further from the probe away from its centre.
+//!
+//! Safety in the loop: the protocol stops the measurement at the force limit, on a saturated
+//! sensor or a non-finite input, and retracts the probe; the core clamps every current to its
+//! device's limit and writes zero current to the probe while its position is not finite.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use control_core::actuator::ActuatorParams;
+
+use control_core::control::{MotionCommand, RobustPositionControl};
+use control_core::error::DesignError;
+use control_core::measurement_rig::{ProbeParams, XyzStageControl, XyzStageParams};
+use control_core::observer::MinOrderDob;
+use control_core::timing::SamplePeriod;
+use palpation::protocol::{Measurement, Phase, ProtocolError, PushProtocol};
+use palpation::sensor::{ForceReading, ForceSensorSpec, MicroForceSensor, SensorError};
+use palpation::tissue::{Cohort, Specimen, TissueError};
+use plant::actuator::{SensorParams, SimulatedActuator};
+use plant::environment::{Environment, FreeSpace};
+use rand::SeedableRng;
+use recording::record::{PALPATION_METADATA, PalpationRecord};
+use recording::writer::{FLUSH_INTERVAL, RecordingMetadata, RecordingWriter};
+use serde::{Deserialize, Serialize};
+
+use station_runtime::live::{RecordingTarget, StopRequest, TimingSummary};
+use station_runtime::rt::{LoopTiming, RealtimeConfig, prepare_current_thread, run_periodic};
+
+/// The palpation measurement device a station drives, behind a trait so a hardware driver can
+/// replace the simulation. Called once per control period from the control loop:
+/// implementations must not allocate, lock or block.
+pub trait PalpationRig {
+    /// The probe VCM's encoder (m, from home, positive into the tissue).
+    fn read_probe_position_m(&mut self) -> f64;
+    /// The force sensor.
+    fn read_force(&mut self) -> ForceReading;
+    /// The stage's joint encoders (m, m, rad: L1, L2, R1).
+    fn read_stage_joints(&mut self) -> [f64; 3];
+    /// Applies the probe VCM's current reference (A).
+    fn write_probe_current_a(&mut self, current_a: f64);
+    /// Applies the stage joints' current references (A).
+    fn write_stage_currents_a(&mut self, current_a: [f64; 3]);
+    /// The probe amplifier's limit (A).
+    fn max_probe_current_a(&self) -> f64;
+    /// The stage amplifiers' limit (A).
+    fn max_stage_current_a(&self) -> f64;
+    /// `elapsed_s` have passed since the last write (a simulation integrates; hardware moves on
+    /// its own).
+    fn elapse(&mut self, elapsed_s: f64) {
+        let _ = elapsed_s;
+    }
+    /// Puts the next specimen under the probe, if the rig can (a simulation holds a list;
+    /// hardware measures one specimen per trial and keeps this default).
+    fn next_specimen(&mut self) -> bool {
+        false
+    }
+    /// A simulation's true tissue reaction (N); hardware keeps the default, nothing.
+    fn true_force_n(&mut self) -> Option<f64> {
+        None
+    }
+}
+
+/// The tissue model as the probe actuator's environment: a specimen whose surface is
+/// `surface_m` from the probe's home, reacting only when the probe is in it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TissueContact {
+    /// The specimen.
+    pub specimen: Specimen,
+    /// Where its surface is along the probe's axis (m).
+    pub surface_m: f64,
+}
+
+impl Environment for TissueContact {
+    fn reaction_force(&mut self, position: f64, velocity: f64) -> f64 {
+        // A tissue pushes back; it does not pull a retracting probe in.
+        self.specimen
+            .force_n(position - self.surface_m, velocity)
+            .max(0.0)
+    }
+}
+
+/// Where a simulated specimen sits: a sphere of `radius_m` whose pole is `gap_m` in front of
+/// the probe's home when the stage is at the origin.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SpecimenGeometry {
+    /// The specimen's radius of curvature (m).
+    pub radius_m: f64,
+    /// The probe's distance from the surface at the stage's origin (m).
+    pub gap_m: f64,
+}
+
+impl Default for SpecimenGeometry {
+    fn default() -> Self {
+        Self {
+            radius_m: 5e-3,
+            gap_m: 100e-6,
+        }
+    }
+}
+
+impl SpecimenGeometry {
+    /// The surface's distance from the probe's home with the stage at `stage_m` (work space):
+    /// stage X brings the specimen closer; off the pole the sphere falls away by its sag.
+    #[must_use]
+    pub fn surface_m(&self, stage_m: [f64; 3]) -> f64 {
+        let r2 = (stage_m[1] * stage_m[1] + stage_m[2] * stage_m[2]).min(self.radius_m.powi(2));
+        self.gap_m - stage_m[0] + self.radius_m - (self.radius_m.powi(2) - r2).sqrt()
+    }
+}
+
+/// Table 5.1's VCM, Table 5.7's stage and a force sensor, measuring a list of specimens.
+#[derive(Debug, Clone)]
+pub struct SimulatedPalpationRig {
+    probe: SimulatedActuator,
+    tissue: TissueContact,
+    sensor: MicroForceSensor,
+    stage: [SimulatedActuator; 3],
+    stage_params: XyzStageParams,
+    geometry: SpecimenGeometry,
+    specimens: Vec<Specimen>,
+    specimen: usize,
+    probe_current_a: f64,
+    stage_current_a: [f64; 3],
+}
+
+/// RK4 sub-steps per control period for the simulated rig's plants.
+const RIG_SUBSTEPS: u32 = 2;
+/// The RGH24 linear encoder's resolution as simulated (m); the stage's linear encoders alike.
+const PROBE_ENCODER_RESOLUTION_M: f64 = 0.1e-6;
+/// The stage's rotary encoder as simulated: 4096 counts a motor turn through the 21:1 gear
+/// (rad at the screw; 5.8 nm of Z). Quantised readings are what hardware gives, and they keep
+/// a settled stage's observers on fixed values. With ideal readings a five-point testis trial
+/// took 1.73 µs a period against 0.67 µs at one point (release, this VM); with these, 0.80 µs.
+/// The likely cause is the settled states decaying through the subnormal range (not proven).
+const STAGE_ROTARY_RESOLUTION_RAD: f64 = 2.0 * std::f64::consts::PI / (4096.0 * 21.0);
+
+impl SimulatedPalpationRig {
+    /// The rig measuring `specimens` in order, placed by `geometry`, sensed with `sensor`
+    /// (its noise seeded by `seed`), at `period`.
+    ///
+    /// # Errors
+    /// No specimens, or a refused plant or sensor.
+    pub fn new(
+        specimens: Vec<Specimen>,
+        geometry: SpecimenGeometry,
+        sensor: ForceSensorSpec,
+        seed: u64,
+        period: SamplePeriod,
+    ) -> Result<Self, PalpationError> {
+        let first = *specimens.first().ok_or(PalpationError::NoSpecimens)?;
+        let probe = SimulatedActuator::new(
+            ProbeParams::TABLE_5_1.plant(),
+            SensorParams {
+                resolution: PROBE_ENCODER_RESOLUTION_M,
+                ..SensorParams::default()
+            },
+            period,
+            RIG_SUBSTEPS,
+            0.0,
+        )?;
+        let stage_params = XyzStageParams::table_5_7();
+        let joint = |p: ActuatorParams, resolution: f64| {
+            let sensor = SensorParams {
+                resolution,
+                ..SensorParams::default()
+            };
+            SimulatedActuator::new(p, sensor, period, RIG_SUBSTEPS, 0.0)
+        };
+        let [jx, jy, jz] = stage_params.joints;
+        let (x, y, z) = (
+            joint(jx, PROBE_ENCODER_RESOLUTION_M),
+            joint(jy, PROBE_ENCODER_RESOLUTION_M),
+            joint(jz, STAGE_ROTARY_RESOLUTION_RAD),
+        );
+        Ok(Self {
+            probe,
+            tissue: TissueContact {
+                specimen: first,
+                surface_m: geometry.surface_m([0.0; 3]),
+            },
+            sensor: MicroForceSensor::new(sensor, period.as_secs(), seed)?,
+            stage: [x?, y?, z?],
+            stage_params,
+            geometry,
+            specimens,
+            specimen: 0,
+            probe_current_a: 0.0,
+            stage_current_a: [0.0; 3],
+        })
+    }
+
+    /// The specimen under the probe.
+    #[must_use]
+    pub fn specimen(&self) -> usize {
+        self.specimen
+    }
+}
+
+impl PalpationRig for SimulatedPalpationRig {
+    fn read_probe_position_m(&mut self) -> f64 {
+        self.probe.measure_position()
+    }
+
+    fn read_force(&mut self) -> ForceReading {
+        let s = self.probe.state();
+        let f = self.tissue.reaction_force(s.position, s.velocity);
+        self.sensor.read(f)
+    }
+
+    fn read_stage_joints(&mut self) -> [f64; 3] {
+        self.stage.each_mut().map(|j| j.measure_position())
+    }
+
+    fn write_probe_current_a(&mut self, current_a: f64) {
+        self.probe_current_a = current_a;
+    }
+
+    fn write_stage_currents_a(&mut self, current_a: [f64; 3]) {
+        self.stage_current_a = current_a;
+    }
+
+    fn max_probe_current_a(&self) -> f64 {
+        2.0
+    }
+
+    fn max_stage_current_a(&self) -> f64 {
+        5.0
+    }
+
+    fn elapse(&mut self, elapsed_s: f64) {
+        for (joint, i) in self.stage.iter_mut().zip(self.stage_current_a) {
+            joint.advance_over(i, &mut FreeSpace, elapsed_s);
+        }
+        let stage_m = self
+            .stage_params
+            .workspace_m(self.stage.each_ref().map(|j| j.state().position));
+        self.tissue.surface_m = self.geometry.surface_m(stage_m);
+        self.probe
+            .advance_over(self.probe_current_a, &mut self.tissue, elapsed_s);
+    }
+
+    fn next_specimen(&mut self) -> bool {
+        match self.specimens.get(self.specimen + 1) {
+            Some(next) => {
+                self.specimen += 1;
+                self.tissue.specimen = *next;
+                true
+            }
+            None => false,
+        }
+    }
+
+    fn true_force_n(&mut self) -> Option<f64> {
+        let s = self.probe.state();
+        Some(self.tissue.reaction_force(s.position, s.velocity))
+    }
+}
+
+/// A palpation trial could not be set up or run.
+#[derive(Debug, thiserror::Error)]
+pub enum PalpationError {
+    /// The trial file is not valid TOML or has an unknown or mistyped field.
+    #[error("palpation trial: {0}")]
+    Toml(#[from] toml::de::Error),
+    /// A setting was refused.
+    #[error("palpation trial: {field}: {reason}")]
+    Setting {
+        /// The setting.
+        field: String,
+        /// Why.
+        reason: String,
+    },
+    /// The protocol was refused.
+    #[error(transparent)]
+    Protocol(#[from] ProtocolError),
+    /// The sensor was refused.
+    #[error(transparent)]
+    Sensor(#[from] SensorError),
+    /// A specimen was refused.
+    #[error(transparent)]
+    Tissue(#[from] TissueError),
+    /// A plant or controller was refused.
+    #[error(transparent)]
+    Design(#[from] DesignError),
+    /// No specimen to measure.
+    #[error("palpation trial: no specimens (give [[cohorts]] or [[specimens]])")]
+    NoSpecimens,
+    /// The recording failed.
+    #[error(transparent)]
+    Recording(#[from] recording::RecordingError),
+    /// The control thread could not be started or panicked.
+    #[error("palpation trial: {0}")]
+    Thread(String),
+}
+
+/// Which sensor the probe carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum SensorModel {
+    /// FTS-10000 (Table 5.2), for testes.
+    #[default]
+    #[serde(rename = "fts-10000")]
+    Fts10000,
+    /// FTS-100 (Table 5.6), for seminiferous tubules.
+    #[serde(rename = "fts-100")]
+    Fts100,
+}
+
+impl SensorModel {
+    /// Its datasheet.
+    #[must_use]
+    pub fn spec(self) -> ForceSensorSpec {
+        match self {
+            Self::Fts10000 => ForceSensorSpec::FTS_10000,
+            Self::Fts100 => ForceSensorSpec::FTS_100,
+        }
+    }
+}
+
+/// `n` specimens drawn from a thesis cohort (`testis-control`, `testis-crypt`,
+/// `tubule-control`, `tubule-crypt`), its mean and SD optionally replaced.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CohortDraw {
+    /// The thesis cohort.
+    pub preset: String,
+    /// How many specimens.
+    pub n: usize,
+    /// Replaces the preset's mean index (N/m).
+    #[serde(default)]
+    pub index_mean_n_per_m: Option<f64>,
+    /// Replaces the preset's SD (N/m).
+    #[serde(default)]
+    pub index_sd_n_per_m: Option<f64>,
+}
+
+impl CohortDraw {
+    /// The cohort it draws from.
+    ///
+    /// # Errors
+    /// An unknown preset.
+    pub fn cohort(&self) -> Result<Cohort, PalpationError> {
+        let mut c = match self.preset.as_str() {
+            "testis-control" => Cohort::testis_control(),
+            "testis-crypt" => Cohort::testis_crypt(),
+            "tubule-control" => Cohort::tubule_control(),
+            "tubule-crypt" => Cohort::tubule_crypt(),
+            other => {
+                return Err(PalpationError::Setting {
+                    field: "cohorts.preset".into(),
+                    reason: format!(
+                        "unknown cohort {other:?}: testis-control, testis-crypt, tubule-control \
+                         or tubule-crypt"
+                    ),
+                });
+            }
+        };
+        if let Some(m) = self.index_mean_n_per_m {
+            c.index_mean_n_per_m = m;
+        }
+        if let Some(sd) = self.index_sd_n_per_m {
+            c.index_sd_n_per_m = sd;
+        }
+        Ok(c)
+    }
+}
+
+/// One specimen given explicitly.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpecimenEntry {
+    /// Its group's name.
+    pub group: String,
+    /// Its stiffness index over the push depth (N/m).
+    pub index_n_per_m: f64,
+    /// Stiffening over the push (see `palpation::tissue`).
+    #[serde(default)]
+    pub stiffening: f64,
+    /// Viscosity (N·s/m).
+    #[serde(default)]
+    pub damping_n_s_per_m: f64,
+}
+
+/// A palpation trial (TOML; `deploy/palpation/*.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PalpationTrial {
+    /// The probe's sensor.
+    #[serde(default)]
+    pub sensor: SensorModel,
+    /// The measurement protocol (defaults: 10 µm/s, 500 µm, Fig. 5-6's five points).
+    #[serde(default)]
+    pub protocol: PushProtocol,
+    /// Specimens drawn from cohorts, in order.
+    #[serde(default)]
+    pub cohorts: Vec<CohortDraw>,
+    /// Specimens given explicitly, measured after the drawn ones.
+    #[serde(default)]
+    pub specimens: Vec<SpecimenEntry>,
+    /// Where the simulated specimen sits.
+    #[serde(default)]
+    pub geometry: SpecimenGeometry,
+    /// Seed of the cohort draws and the sensor's noise.
+    #[serde(default)]
+    pub seed: u64,
+    /// Control rate (Hz): the thesis's 10 kHz.
+    #[serde(default = "default_rate_hz")]
+    pub rate_hz: f64,
+    /// Recorded rate (Hz); a divisor of `rate_hz`.
+    #[serde(default = "default_record_rate_hz")]
+    pub record_rate_hz: f64,
+}
+
+fn default_rate_hz() -> f64 {
+    10_000.0
+}
+
+/// 100 Hz: 0.1 µm of push per record at 10 µm/s, each record the mean of 100 readings (the
+/// sensors' resolution is quoted at 10 Hz); a 31-testis cohort at five points is then half a
+/// million records, which web-status reads whole.
+fn default_record_rate_hz() -> f64 {
+    100.0
+}
+
+/// One specimen of a trial: its group and model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrialSpecimen {
+    /// Its group.
+    pub group: String,
+    /// Its model.
+    pub model: Specimen,
+    /// The model's stiffness index over the push depth (N/m).
+    pub index_n_per_m: f64,
+    /// The model's `K_j` slope with 10 sections (N/m per section).
+    pub k_j_slope_10: f64,
+}
+
+impl PalpationTrial {
+    /// Reads a trial file.
+    ///
+    /// # Errors
+    /// Unreadable, not TOML, or refused settings.
+    pub fn from_file(path: &Path) -> Result<Self, PalpationError> {
+        let text = std::fs::read_to_string(path).map_err(|e| PalpationError::Setting {
+            field: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        Self::from_toml(&text)
+    }
+
+    /// Parses a trial.
+    ///
+    /// # Errors
+    /// Not TOML, an unknown field, or refused settings.
+    pub fn from_toml(text: &str) -> Result<Self, PalpationError> {
+        let t: Self = toml::from_str(text)?;
+        t.validate()?;
+        Ok(t)
+    }
+
+    /// Checks the settings that do not need the specimens drawn.
+    ///
+    /// # Errors
+    /// The first refused setting.
+    pub fn validate(&self) -> Result<(), PalpationError> {
+        self.protocol.validate(&self.sensor.spec())?;
+        if !(self.rate_hz.is_finite() && self.rate_hz >= 100.0) {
+            return Err(PalpationError::Setting {
+                field: "rate_hz".into(),
+                reason: format!("{} must be at least 100 Hz", self.rate_hz),
+            });
+        }
+        let every = self.rate_hz / self.record_rate_hz;
+        if !(every.is_finite() && every >= 1.0 && (every - every.round()).abs() < 1e-9) {
+            return Err(PalpationError::Setting {
+                field: "record_rate_hz".into(),
+                reason: format!(
+                    "{} must divide the control rate {} Hz",
+                    self.record_rate_hz, self.rate_hz
+                ),
+            });
+        }
+        for (field, v) in [
+            ("geometry.radius_m", self.geometry.radius_m),
+            ("geometry.gap_m", self.geometry.gap_m),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(PalpationError::Setting {
+                    field: field.into(),
+                    reason: format!("{v} must be positive"),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Control periods per record.
+    #[must_use]
+    pub fn record_every(&self) -> u32 {
+        (self.rate_hz / self.record_rate_hz).round() as u32
+    }
+
+    /// The control period.
+    ///
+    /// # Errors
+    /// A refused rate.
+    pub fn period(&self) -> Result<SamplePeriod, PalpationError> {
+        Ok(SamplePeriod::from_secs(1.0 / self.rate_hz)?)
+    }
+
+    /// Every specimen, cohorts drawn in order with the trial's seed, then the explicit ones.
+    /// A cohort whose depth is not the protocol's is refused: the model's index is defined
+    /// over its depth.
+    ///
+    /// # Errors
+    /// A refused cohort or specimen, or none at all.
+    pub fn specimens(&self) -> Result<Vec<TrialSpecimen>, PalpationError> {
+        let depth = self.protocol.max_deformation_m;
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(self.seed);
+        let mut out = Vec::new();
+        let entry = |group: &str, model: Specimen| TrialSpecimen {
+            group: group.to_owned(),
+            index_n_per_m: model.stiffness_index_n_per_m(),
+            k_j_slope_10: model.minor_stiffness_slope(10),
+            model,
+        };
+        for draw in &self.cohorts {
+            let cohort = draw.cohort()?;
+            if (cohort.depth_m - depth).abs() > 1e-12 {
+                return Err(PalpationError::Setting {
+                    field: "protocol.max_deformation_m".into(),
+                    reason: format!(
+                        "{depth} m, but cohort {} is modelled over {} m: set the protocol's depth \
+                         to the organ's",
+                        cohort.name, cohort.depth_m
+                    ),
+                });
+            }
+            for _ in 0..draw.n {
+                out.push(entry(&cohort.name, cohort.draw(&mut rng)?));
+            }
+        }
+        for s in &self.specimens {
+            let model =
+                Specimen::with_index(s.index_n_per_m, s.stiffening, depth, s.damping_n_s_per_m)?;
+            out.push(entry(&s.group, model));
+        }
+        if out.is_empty() {
+            return Err(PalpationError::NoSpecimens);
+        }
+        Ok(out)
+    }
+
+    /// The simulated rig for `specimens`.
+    ///
+    /// # Errors
+    /// A refused plant or sensor.
+    pub fn simulated_rig(
+        &self,
+        specimens: &[TrialSpecimen],
+    ) -> Result<SimulatedPalpationRig, PalpationError> {
+        SimulatedPalpationRig::new(
+            specimens.iter().map(|s| s.model).collect(),
+            self.geometry,
+            self.sensor.spec(),
+            self.seed,
+            self.period()?,
+        )
+    }
+
+    /// The recording's `palpation` metadata: the specimens and the resolved settings.
+    ///
+    /// # Errors
+    /// Never in practice (serialising plain data).
+    pub fn metadata(
+        &self,
+        specimens: &[TrialSpecimen],
+    ) -> Result<RecordingMetadata, PalpationError> {
+        let mut group = std::collections::BTreeMap::new();
+        group.insert("specimens".to_owned(), to_json(&specimens)?);
+        group.insert("trial".to_owned(), to_json(self)?);
+        group.insert(
+            "contact_threshold_n".to_owned(),
+            self.protocol
+                .contact_threshold_for(&self.sensor.spec())
+                .to_string(),
+        );
+        group.insert(
+            "force_limit_n".to_owned(),
+            self.protocol
+                .force_limit_for(&self.sensor.spec())
+                .to_string(),
+        );
+        let mut m = RecordingMetadata::new();
+        m.insert(PALPATION_METADATA.to_owned(), group);
+        Ok(m)
+    }
+}
+
+fn to_json<T: Serialize>(value: &T) -> Result<String, PalpationError> {
+    serde_json::to_string(value).map_err(|e| PalpationError::Setting {
+        field: "metadata".into(),
+        reason: e.to_string(),
+    })
+}
+
+/// What one period of the palpation loop did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PalpationStep {
+    /// The record, on a recorded period.
+    pub record: Option<PalpationRecord>,
+    /// The protocol's phase.
+    pub phase: Phase,
+    /// The specimen measured.
+    pub specimen: u32,
+    /// Pushes completed on it.
+    pub pushes_done: usize,
+    /// Whether the whole trial has ended (every specimen, or a fault).
+    pub finished: bool,
+}
+
+/// One palpation station's control period, pure: rig in, rig out, nothing else touched.
+#[derive(Debug)]
+pub struct PalpationCore<R> {
+    rig: R,
+    measurement: Measurement,
+    probe: RobustPositionControl<MinOrderDob>,
+    stage: XyzStageControl,
+    stage_params: XyzStageParams,
+    specimen: u32,
+    period: u64,
+    record_every: u32,
+    force_sum_n: f64,
+    position_sum_m: f64,
+    window_count: u32,
+    stop_requested: bool,
+}
+
+impl<R: PalpationRig> PalpationCore<R> {
+    /// The core for `trial` driving `rig`.
+    ///
+    /// # Errors
+    /// A refused protocol or controller.
+    pub fn new(trial: &PalpationTrial, mut rig: R) -> Result<Self, PalpationError> {
+        let period = trial.period()?;
+        let stage_params = XyzStageParams::table_5_7();
+        let mut stage = XyzStageControl::new(stage_params, period)?;
+        let joints = rig.read_stage_joints();
+        stage.reset(joints);
+        let measurement = Measurement::new(
+            trial.protocol.clone(),
+            &trial.sensor.spec(),
+            stage_params.workspace_m(joints),
+            0.0,
+        )?;
+        Ok(Self {
+            rig,
+            measurement,
+            probe: ProbeParams::TABLE_5_1.controller(period)?,
+            stage,
+            stage_params,
+            specimen: 0,
+            period: 0,
+            record_every: trial.record_every(),
+            force_sum_n: 0.0,
+            position_sum_m: 0.0,
+            window_count: 0,
+            stop_requested: false,
+        })
+    }
+
+    /// The rig.
+    pub fn rig(&mut self) -> &mut R {
+        &mut self.rig
+    }
+
+    /// Ends the trial safely: the probe retracts home and no further push starts.
+    pub fn request_stop(&mut self) {
+        self.stop_requested = true;
+    }
+
+    /// One control period at `now_s` (`period_s` since the last), stamped `time_ns` and
+    /// `lateness_ns` in its record. Never allocates, locks or blocks.
+    pub fn step(
+        &mut self,
+        now_s: f64,
+        period_s: f64,
+        time_ns: u64,
+        lateness_ns: u64,
+    ) -> PalpationStep {
+        let probe_m = self.rig.read_probe_position_m();
+        let reading = self.rig.read_force();
+        let joints = self.rig.read_stage_joints();
+        let stage_m = self.stage_params.workspace_m(joints);
+        if self.stop_requested {
+            self.measurement.operator_stop(probe_m, now_s);
+            self.stop_requested = false;
+        }
+        let mut cmd = self
+            .measurement
+            .step(now_s, period_s, probe_m, reading, stage_m);
+        if cmd.phase == Phase::Done && self.rig.next_specimen() {
+            self.specimen += 1;
+            self.measurement.restart(stage_m, now_s);
+            cmd = self
+                .measurement
+                .step(now_s, period_s, probe_m, reading, stage_m);
+        }
+        let max_probe = self.rig.max_probe_current_a();
+        let probe_current_a = if probe_m.is_finite() {
+            let i = self.probe.step(
+                probe_m,
+                MotionCommand {
+                    position_m: cmd.probe_position_m,
+                    velocity_m_s: cmd.probe_velocity_m_s,
+                    acceleration_m_s2: 0.0,
+                },
+            );
+            if i.is_finite() {
+                i.clamp(-max_probe, max_probe)
+            } else {
+                0.0
+            }
+        } else {
+            0.0
+        };
+        self.rig.write_probe_current_a(probe_current_a);
+        let max_stage = self.rig.max_stage_current_a();
+        let stage_current_a = if joints.iter().all(|q| q.is_finite()) {
+            self.stage
+                .step(joints, cmd.stage_position_m, cmd.stage_velocity_m_s)
+                .map(|i| {
+                    if i.is_finite() {
+                        i.clamp(-max_stage, max_stage)
+                    } else {
+                        0.0
+                    }
+                })
+        } else {
+            [0.0; 3]
+        };
+        self.stage.applied(stage_current_a);
+        self.rig.write_stage_currents_a(stage_current_a);
+        self.rig.elapse(period_s);
+
+        // Both averaged over the same window, so a fast push's force does not lag its
+        // position by half a window (2.5 µm at 500 µm/s and 100 Hz).
+        if reading.force_n.is_finite() && probe_m.is_finite() {
+            self.force_sum_n += reading.force_n;
+            self.position_sum_m += probe_m;
+            self.window_count += 1;
+        }
+        let finished = matches!(cmd.phase, Phase::Aborted) || (cmd.phase == Phase::Done);
+        let record =
+            (self.period.is_multiple_of(u64::from(self.record_every)) || finished).then(|| {
+                let (force_n, position_m) = if self.window_count > 0 {
+                    let n = f64::from(self.window_count);
+                    (self.force_sum_n / n, self.position_sum_m / n)
+                } else {
+                    (reading.force_n, probe_m)
+                };
+                self.force_sum_n = 0.0;
+                self.position_sum_m = 0.0;
+                self.window_count = 0;
+                PalpationRecord {
+                    time_ns,
+                    period: self.period,
+                    lateness_ns,
+                    specimen: self.specimen,
+                    point: cmd.point as u32,
+                    push: cmd.pushes_done as u32,
+                    phase: cmd.phase.name(),
+                    push_velocity_m_s: self.measurement.protocol().velocities_m_s
+                        [cmd.velocity_index],
+                    probe_position_m: position_m,
+                    probe_command_m: cmd.probe_position_m,
+                    force_n,
+                    filtered_force_n: cmd.filtered_force_n,
+                    contact_m: cmd.contact_m,
+                    stage_x_m: stage_m[0],
+                    stage_y_m: stage_m[1],
+                    stage_z_m: stage_m[2],
+                    current_a: probe_current_a,
+                    true_force_n: self.rig.true_force_n(),
+                    fault: cmd.fault.map(|f| f.name()),
+                }
+            });
+        self.period += 1;
+        PalpationStep {
+            record,
+            phase: cmd.phase,
+            specimen: self.specimen,
+            pushes_done: cmd.pushes_done,
+            finished,
+        }
+    }
+}
+
+/// What a palpation trial did.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PalpationSummary {
+    /// `virtual` or `live`.
+    pub clock: &'static str,
+    /// Control periods run.
+    pub periods: u64,
+    /// Trial time (s).
+    pub trial_s: f64,
+    /// Wall-clock time (s).
+    pub wall_s: f64,
+    /// Specimens in the trial.
+    pub specimens: usize,
+    /// The last specimen reached.
+    pub last_specimen: u32,
+    /// The final phase.
+    pub phase: &'static str,
+    /// Why it stopped, if a fault or the operator stopped it.
+    pub fault: Option<&'static str>,
+    /// Largest true tissue reaction over the trial, on a simulated rig (N).
+    pub peak_true_force_n: Option<f64>,
+    /// Largest |measured force| (N, recorded means).
+    pub peak_force_n: f64,
+    /// Records written.
+    pub records: u64,
+    /// The recording, if any.
+    pub recording: Option<std::path::PathBuf>,
+    /// Control-loop timing, live only.
+    pub timing: Option<TimingSummary>,
+}
+
+/// Tracks the figures a summary needs from the records.
+#[derive(Debug)]
+struct Tally {
+    specimens: usize,
+    rate_hz: f64,
+    peak_true_force_n: Option<f64>,
+    peak_force_n: f64,
+    records: u64,
+    last: Option<PalpationRecord>,
+}
+
+impl Tally {
+    fn new(specimens: usize, rate_hz: f64) -> Self {
+        Self {
+            specimens,
+            rate_hz,
+            peak_true_force_n: None,
+            peak_force_n: 0.0,
+            records: 0,
+            last: None,
+        }
+    }
+
+    fn add(&mut self, r: &PalpationRecord) {
+        self.peak_force_n = self.peak_force_n.max(r.force_n.abs());
+        if let Some(t) = r.true_force_n {
+            self.peak_true_force_n = Some(self.peak_true_force_n.map_or(t, |p: f64| p.max(t)));
+        }
+        self.records += 1;
+        self.last = Some(*r);
+    }
+
+    fn summary(
+        self,
+        clock: &'static str,
+        periods: u64,
+        wall_s: f64,
+        recording: Option<std::path::PathBuf>,
+        timing: Option<TimingSummary>,
+    ) -> PalpationSummary {
+        PalpationSummary {
+            clock,
+            periods,
+            trial_s: periods as f64 / self.rate_hz,
+            wall_s,
+            specimens: self.specimens,
+            last_specimen: self.last.map_or(0, |r| r.specimen),
+            phase: self.last.map_or("positioning", |r| r.phase),
+            fault: self.last.and_then(|r| r.fault),
+            peak_true_force_n: self.peak_true_force_n,
+            peak_force_n: self.peak_force_n,
+            records: self.records,
+            recording,
+            timing,
+        }
+    }
+}
+
+/// The longest a trial may run, as a guard against a protocol that never ends (s of trial time).
+pub const MAX_TRIAL_S: f64 = 6.0 * 3600.0;
+
+fn open_writer(
+    target: Option<&RecordingTarget>,
+    trial: &PalpationTrial,
+    specimens: &[TrialSpecimen],
+) -> Result<Option<RecordingWriter>, PalpationError> {
+    target
+        .map(|t| {
+            let mut metadata = t.metadata.clone();
+            metadata.extend(trial.metadata(specimens)?);
+            Ok(RecordingWriter::create(&t.path, &metadata)?)
+        })
+        .transpose()
+}
+
+/// Finishes the recording, if any: its path.
+fn finish(writer: Option<RecordingWriter>) -> Result<Option<std::path::PathBuf>, PalpationError> {
+    writer
+        .map(|w| {
+            let path = w.path().to_owned();
+            w.finish()?;
+            Ok(path)
+        })
+        .transpose()
+}
+
+/// Runs `trial` on the simulated rig in virtual time, as fast as the machine goes, recording
+/// to `target` if given; `progress` is called about once a trial minute with the step.
+/// Deterministic for a seed.
+///
+/// # Errors
+/// A refused trial, or a recording failure.
+pub fn run_virtual(
+    trial: &PalpationTrial,
+    target: Option<&RecordingTarget>,
+    mut progress: impl FnMut(f64, &PalpationStep),
+) -> Result<PalpationSummary, PalpationError> {
+    let specimens = trial.specimens()?;
+    let mut core = PalpationCore::new(trial, trial.simulated_rig(&specimens)?)?;
+    let mut writer = open_writer(target, trial, &specimens)?;
+    let dt = 1.0 / trial.rate_hz;
+    let max_periods = (MAX_TRIAL_S * trial.rate_hz) as u64;
+    let minute = (60.0 * trial.rate_hz) as u64;
+    let wall = Instant::now();
+    let mut tally = Tally::new(specimens.len(), trial.rate_hz);
+    let mut periods = 0;
+    while periods < max_periods {
+        let now_s = periods as f64 * dt;
+        let step = core.step(now_s, dt, (now_s * 1e9).round() as u64, 0);
+        periods += 1;
+        if let Some(r) = &step.record {
+            tally.add(r);
+            if let Some(w) = writer.as_mut() {
+                w.write_palpation(r)?;
+            }
+        }
+        if periods.is_multiple_of(minute) {
+            progress(now_s, &step);
+        }
+        if step.finished {
+            break;
+        }
+    }
+    let recording = finish(writer)?;
+    Ok(tally.summary(
+        "virtual",
+        periods,
+        wall.elapsed().as_secs_f64(),
+        recording,
+        None,
+    ))
+}
+
+/// Records buffered between the control and recording threads: 1311 s at 100 Hz.
+const RECORD_RING_CAPACITY: usize = 131_072;
+
+/// Runs `trial` live on the simulated rig: the core on a real-time thread at `trial.rate_hz`
+/// (`realtime`'s rate is replaced by it), records through a lock-free ring to this thread,
+/// which writes and flushes them at least every [`FLUSH_INTERVAL`] and calls `progress` about
+/// once a second. `stop` ends the trial safely (the probe retracts home first).
+///
+/// # Errors
+/// A refused trial, a thread that would not start, or a recording failure.
+pub fn run_live(
+    trial: &PalpationTrial,
+    realtime: &RealtimeConfig,
+    target: Option<&RecordingTarget>,
+    stop: &StopRequest,
+    mut progress: impl FnMut(&PalpationRecord),
+) -> Result<PalpationSummary, PalpationError> {
+    let specimens = trial.specimens()?;
+    let mut core = PalpationCore::new(trial, trial.simulated_rig(&specimens)?)?;
+    let mut writer = open_writer(target, trial, &specimens)?;
+    let (mut rec_tx, mut rec_rx) = rtrb::RingBuffer::<PalpationRecord>::new(RECORD_RING_CAPACITY);
+    let done = Arc::new(AtomicBool::new(false));
+    let overflows = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let mut realtime = realtime.clone();
+    realtime.rate_hz = trial.rate_hz;
+    let (done_rt, overflows_rt, stop_rt) = (done.clone(), overflows.clone(), stop.clone());
+    let wall = Instant::now();
+    let rt = std::thread::Builder::new()
+        .name("palpation-control".into())
+        .spawn(move || {
+            let outcomes = prepare_current_thread(&realtime);
+            let end = AtomicBool::new(false);
+            let mut timing = LoopTiming::default();
+            let max_periods = (MAX_TRIAL_S * realtime.rate_hz) as u64;
+            let mut periods = 0;
+            let mut stop_sent = false;
+            run_periodic(&realtime, &end, Some(max_periods), &mut timing, |c| {
+                if !stop_sent && stop_rt.requested() {
+                    core.request_stop();
+                    stop_sent = true;
+                }
+                let step = core.step(c.now_s, c.measured_period_s, c.monotonic_ns, c.lateness_ns);
+                periods += 1;
+                if let Some(r) = step.record
+                    && rec_tx.push(r).is_err()
+                {
+                    overflows_rt.fetch_add(1, Ordering::Relaxed);
+                }
+                if step.finished {
+                    end.store(true, Ordering::Relaxed);
+                }
+            });
+            done_rt.store(true, Ordering::Release);
+            (outcomes, timing, periods)
+        })
+        .map_err(|e| PalpationError::Thread(format!("starting the control thread: {e}")))?;
+    let mut tally = Tally::new(specimens.len(), trial.rate_hz);
+    let mut last_flush = Instant::now();
+    let mut last_progress = Instant::now();
+    loop {
+        let finished = done.load(Ordering::Acquire);
+        while let Ok(r) = rec_rx.pop() {
+            tally.add(&r);
+            if let Some(w) = writer.as_mut() {
+                w.write_palpation(&r)?;
+            }
+            if last_progress.elapsed() >= Duration::from_secs(1) {
+                progress(&r);
+                last_progress = Instant::now();
+            }
+        }
+        if last_flush.elapsed() >= FLUSH_INTERVAL {
+            if let Some(w) = writer.as_mut() {
+                w.flush()?;
+            }
+            last_flush = Instant::now();
+        }
+        if finished {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let (outcomes, timing, periods) = rt
+        .join()
+        .map_err(|_| PalpationError::Thread("the control thread panicked".into()))?;
+    for o in &outcomes {
+        if let Err(why) = &o.result {
+            tracing::warn!(setting = o.setting, why = %why, "real-time setting not applied");
+        }
+    }
+    let lost = overflows.load(Ordering::Relaxed);
+    if lost > 0 {
+        tracing::warn!(lost, "palpation records lost: the recorder's ring was full");
+    }
+    let recording = finish(writer)?;
+    Ok(tally.summary(
+        "live",
+        periods,
+        wall.elapsed().as_secs_f64(),
+        recording,
+        Some(TimingSummary::from(&timing)),
+    ))
+}

@@ -1,0 +1,334 @@
+//! `telehaptic-sim`: a whole master–slave trial in virtual time, running the stations' own
+//! control code over the in-memory impaired link. Deterministic per seed.
+//!
+//! ```sh
+//! telehaptic-sim run --scenario deploy/scenarios/forceps-soft.toml --compensation cdob \
+//!     --impair "delay=50ms,jitter=5ms,loss=1%" --seconds 10 --json
+//! telehaptic-sim live-metrics --master recordings/T-master-….mcap --slave recordings/T-slave-….mcap
+//! telehaptic-sim eval --matrix deploy/scenarios/matrix-small.toml --out target/eval-small
+//! ```
+//!
+//! `eval` runs an evaluation matrix ([`evaluation::matrix`]) and writes its report.
+//! `live-metrics` computes the same tracking metrics from a live trial's two recordings, so
+//! virtual-time and live figures can be compared.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use plant::rig::RigEnvironment;
+use control_core::pipeline::Instrument;
+use station_runtime::core::Compensation;
+use sim::scenario::Scenario;
+use sim::trial as sim;
+
+#[derive(Parser)]
+#[command(version, about = "Virtual-time Telehaptic trials")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// `telehaptic-sim run`'s options.
+#[derive(clap::Args)]
+struct RunArgs {
+    /// The scenario (TOML); without it, forceps against the soft object, no impairment.
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Overrides the scenario's compensation: none | cdob | tdpa | wave.
+    #[arg(long)]
+    compensation: Option<String>,
+    /// Overrides the scenario's impairment, e.g. "delay=50ms,jitter=5ms,loss=1%".
+    #[arg(long)]
+    impair: Option<String>,
+    /// Adds a perceptual deadband of this Weber fraction in percent (e.g. 10) to both
+    /// stations' samples.
+    #[arg(long)]
+    deadband_percent: Option<f64>,
+    /// Overrides the scenario's seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Overrides the scenario's duration (s).
+    #[arg(long)]
+    seconds: Option<f64>,
+    /// Prints JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Runs one trial and prints its metrics.
+    Run(RunArgs),
+    /// Runs an evaluation matrix (methods × network profiles × tasks × seeds) in virtual time
+    /// and writes DIR/report.md, DIR/cells.csv and DIR/plots/.
+    Eval {
+        /// The matrix (TOML), e.g. deploy/scenarios/matrix-small.toml.
+        #[arg(long)]
+        matrix: PathBuf,
+        /// Where the report goes (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// Threads (default: the machine's cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// Prints one cell of an evaluation matrix as a station scenario (TOML), to run it live
+    /// (deploy/live-confirm.sh does).
+    CellScenario {
+        /// The matrix (TOML).
+        #[arg(long)]
+        matrix: PathBuf,
+        /// The cell: task/profile/method/seed, e.g. forceps-soft/C50/cdob/1.
+        #[arg(long)]
+        cell: String,
+    },
+    /// Tracking metrics of a live trial from its master's and slave's recordings (one host).
+    LiveMetrics {
+        /// The master's recording.
+        #[arg(long)]
+        master: PathBuf,
+        /// The slave's recording.
+        #[arg(long)]
+        slave: PathBuf,
+        /// Seconds after both engaged that the analysis skips.
+        #[arg(long, default_value_t = 1.0)]
+        settle_s: f64,
+        /// Prints JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// The scenario a recording was made with (its `trial.scenario_file` metadata), or the default.
+fn recorded_scenario(r: &recording::read::Recording) -> Result<Scenario> {
+    let text = r
+        .metadata
+        .get("trial")
+        .and_then(|t| t.get("scenario_file"))
+        .filter(|t| !t.trim().is_empty())
+        .cloned()
+        .unwrap_or_else(|| "instrument = \"forceps\"\nenvironment = \"soft\"\n".to_owned());
+    Scenario::from_toml(&text).context("the recording's scenario")
+}
+
+fn live_metrics(
+    master: &std::path::Path,
+    slave: &std::path::Path,
+    settle_s: f64,
+    json: bool,
+) -> Result<()> {
+    let m = recording::read::read_recording(master)?;
+    let s = recording::read::read_recording(slave)?;
+    let scenario = recorded_scenario(&m)?;
+    let trial = scenario.virtual_trial()?;
+    let (core, _) = sim::simulated_cores(
+        &trial.rig,
+        trial.compensation,
+        trial.passivity,
+        trial.limits,
+    )?;
+    let scaling = core.scaling();
+    let metrics =
+        sim::metrics::from_recordings(&m, &s, scaling.alpha, scaling.beta, settle_s)
+            .map_err(anyhow::Error::msg)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&metrics)?);
+    } else {
+        println!(
+            "live trial: position RMS error {:.2} µm, aligned {:.2} µm (lag {:.0} ms) = {:.1} % of the {:.1} µm amplitude; force RMS error {:.4} N; peak tip force {:.4} N",
+            metrics.raw_rms_m * 1e6,
+            metrics.aligned_rms_m * 1e6,
+            metrics.lag_s * 1e3,
+            100.0 * metrics.aligned_rms_m / metrics.amplitude_m.max(1e-12),
+            metrics.amplitude_m * 1e6,
+            metrics.force_rms_n,
+            metrics.peak_contact_n
+        );
+    }
+    Ok(())
+}
+
+fn read_matrix(path: &std::path::Path) -> Result<evaluation::matrix::Matrix> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading the matrix {}", path.display()))?;
+    evaluation::matrix::Matrix::from_toml(&text)
+        .with_context(|| format!("the matrix {}", path.display()))
+}
+
+fn eval(
+    matrix_path: &std::path::Path,
+    out: &std::path::Path,
+    threads: Option<usize>,
+) -> Result<()> {
+    let matrix = read_matrix(matrix_path)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let threads = threads
+        .or_else(|| std::thread::available_parallelism().ok().map(usize::from))
+        .unwrap_or(1);
+    let cells = matrix.cells().len();
+    let bar = indicatif::ProgressBar::new(cells as u64).with_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} cells, {eta} left  {msg}",
+        )
+        .context("the progress bar's template")?
+        .progress_chars("=> "),
+    );
+    eprintln!(
+        "{cells} cells of {} s on {threads} threads -> {}",
+        matrix.seconds,
+        out.display()
+    );
+    let start = std::time::Instant::now();
+    let results = matrix.run(threads, |cell| {
+        bar.set_message(matrix.cell_name(cell));
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+    let wall_s = start.elapsed().as_secs_f64();
+    evaluation::report::write_csv(&matrix, &results, &out.join("cells.csv"))?;
+    let command = format!(
+        "telehaptic-sim eval --matrix {} --out {}",
+        matrix_path.display(),
+        out.display()
+    );
+    evaluation::report::write_report(&matrix, &results, out, &command, wall_s)?;
+    eprintln!(
+        "{cells} cells in {wall_s:.1} s: {} and {}",
+        out.join("report.md").display(),
+        out.join("cells.csv").display()
+    );
+    Ok(())
+}
+
+fn main() -> Result<()> {
+    let RunArgs {
+        scenario,
+        compensation,
+        impair,
+        deadband_percent,
+        seed,
+        seconds,
+        json,
+    } = match Cli::parse().command {
+        Command::Run(args) => args,
+        Command::LiveMetrics {
+            master,
+            slave,
+            settle_s,
+            json,
+        } => return live_metrics(&master, &slave, settle_s, json),
+        Command::Eval {
+            matrix,
+            out,
+            threads,
+        } => return eval(&matrix, &out, threads),
+        Command::CellScenario { matrix, cell } => {
+            let m = read_matrix(&matrix)?;
+            let c = m.cell_named(&cell)?;
+            print!("{}", m.scenario_toml(&c)?);
+            return Ok(());
+        }
+    };
+    let mut s = match &scenario {
+        Some(path) => Scenario::from_file(path)
+            .with_context(|| format!("loading the scenario {}", path.display()))?,
+        None => Scenario::from_toml(&format!(
+            "instrument = {:?}\nenvironment = {:?}\n",
+            "forceps", "soft"
+        ))?,
+    };
+    if let Some(c) = compensation {
+        s.compensation = Compensation::from_name(&c).map_err(anyhow::Error::msg)?;
+    }
+    if let Some(i) = impair {
+        s.impairment = i;
+    }
+    if let Some(k) = deadband_percent {
+        s.deadband = Some(sim::trial::SampleDeadband::with_weber_fraction(
+            k / 100.0,
+        ));
+    }
+    if let Some(seed) = seed {
+        s.seed = seed;
+    }
+    if let Some(seconds) = seconds {
+        s.seconds = seconds;
+    }
+    let trial = s.virtual_trial().context("building the trial")?;
+    let m = sim::run(&trial).context("running the trial")?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&m)?);
+        return Ok(());
+    }
+    let instrument = match s.instrument {
+        Instrument::Forceps => "forceps",
+        Instrument::Probe => "probe",
+    };
+    let environment = match s.environment {
+        RigEnvironment::Free => "free",
+        RigEnvironment::Soft => "soft",
+        RigEnvironment::Hard => "hard",
+    };
+    println!(
+        "{instrument} / {environment}, compensation {}, impairment {:?}, seed {}",
+        m.method, s.impairment, s.seed
+    );
+    println!("  stable                       {}", m.stable);
+    println!(
+        "  position RMS error           {:.2} µm",
+        m.position_rms_error_m * 1e6
+    );
+    println!(
+        "  position RMS error, aligned  {:.2} µm (lag {:.0} ms)",
+        m.position_rms_error_aligned_m * 1e6,
+        m.alignment_delay_s * 1e3
+    );
+    println!(
+        "  motion amplitude             {:.1} µm",
+        m.motion_amplitude_m * 1e6
+    );
+    println!(
+        "  force RMS error |f_m + βf_s| {:.4} N",
+        m.force_rms_error_n
+    );
+    println!("  peak tip force               {:.4} N", m.peak_tip_force_n);
+    println!(
+        "  final states                 master {}, slave {}",
+        m.master_state.as_str(),
+        m.slave_state.as_str()
+    );
+    println!(
+        "  force RMS error, aligned     {:.4} N ({:.2} of the slave's force)",
+        m.force_rms_error_aligned_n, m.force_rms_error_normalised
+    );
+    println!(
+        "  peak operator force          {:.4} N",
+        m.peak_operator_force_n
+    );
+    if let (Some(t), Some(e)) = (
+        m.transmitted_stiffness_n_per_m,
+        m.environment_stiffness_n_per_m,
+    ) {
+        println!(
+            "  stiffness felt / met         {t:.0} / {e:.0} N/m (ratio {:.2} of transparent)",
+            m.stiffness_ratio.unwrap_or(f64::NAN)
+        );
+    }
+    println!(
+        "  passivity observer           min {:.2e} J, below zero {:.3} s; controller dissipated {:.2e} J (peak {:.1} N·s/m)",
+        m.passivity_min_j, m.passivity_below_zero_s, m.damping_energy_j, m.peak_damping_n_s_m
+    );
+    println!(
+        "  packets                      {:.0}/s per direction ({:.1} % saved)",
+        m.packets_per_s,
+        100.0 * m.packet_reduction
+    );
+    println!(
+        "  simulated {:.1} s in {:.2} s ({:.0}× real time)",
+        m.simulated_s,
+        m.wall_s,
+        m.simulated_s / m.wall_s
+    );
+    Ok(())
+}

@@ -1,0 +1,203 @@
+//! What a trial is, shared by both stations and `telehaptic-sim`: the instrument and its
+//! environment, the operator's motion, the compensation, the network impairment and the safety
+//! limits. TOML with unknown fields refused; `deploy/scenarios/` has the standard ones.
+
+use std::path::Path;
+
+use control_core::pipeline::Instrument;
+use plant::environment::OperatorHand;
+use plant::rig::{RigConfig, RigEnvironment};
+use protocol::impair::ImpairmentProfile;
+use serde::Deserialize;
+
+use crate::trial::{SampleDeadband, VirtualTrial};
+use station_runtime::core::{Compensation, PassivityConfig};
+use station_runtime::supervisor::SafetyLimits;
+
+/// A trial description (see the module docs and `deploy/scenarios/*.toml`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// `forceps` or `probe`.
+    pub instrument: Instrument,
+    /// `free`, `soft` or `hard`.
+    pub environment: RigEnvironment,
+    /// Duration (s).
+    #[serde(default = "default_seconds")]
+    pub seconds: f64,
+    /// Operator motion frequency (Hz); the thesis's experiment for the instrument by default.
+    #[serde(default)]
+    pub frequency_hz: Option<f64>,
+    /// Operator peak-to-peak travel (m); the instrument's default travel otherwise.
+    #[serde(default)]
+    pub travel_m: Option<f64>,
+    /// The operator's hand on the master: `[operator] stiffness_n_per_m = …,
+    /// damping_n_s_per_m = …`; Table 4.3's 5 kN/m and 100 N·s/m by default.
+    #[serde(default)]
+    pub operator: OperatorHand,
+    /// Delay compensation: `{ method = "none" }` or `{ method = "cdob", cutoff_rad_s = … }`.
+    #[serde(default = "default_compensation")]
+    pub compensation: Compensation,
+    /// The network impairment in the compact form (`delay=50ms,jitter=5ms,loss=1%`); empty for
+    /// none.
+    #[serde(default)]
+    pub impairment: String,
+    /// Seed of every random decision.
+    #[serde(default)]
+    pub seed: u64,
+    /// Metrics ignore the first this many seconds (first arrival and alignment).
+    #[serde(default = "default_settle_s")]
+    pub settle_s: f64,
+    /// Safety limits.
+    #[serde(default)]
+    pub safety: SafetyLimits,
+    /// The TDPA passivity observer (always on) and controller (off unless asked for).
+    #[serde(default)]
+    pub passivity: PassivityConfig,
+    /// The perceptual deadband on both stations' samples (virtual-time trials only so far):
+    /// `{ weber_fraction = 0.1 }`, floors and heartbeat optional.
+    #[serde(default)]
+    pub deadband: Option<SampleDeadband>,
+}
+
+fn default_seconds() -> f64 {
+    10.0
+}
+fn default_settle_s() -> f64 {
+    1.0
+}
+fn default_compensation() -> Compensation {
+    Compensation::None
+}
+
+/// A scenario could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file could not be read.
+    #[error("reading {path}: {source}")]
+    Read {
+        /// The file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The TOML is malformed or names an unknown field (the message names it).
+    #[error("scenario: {0}")]
+    Toml(#[from] toml::de::Error),
+    /// The impairment string is refused.
+    #[error("scenario `impairment`: {0}")]
+    Impairment(#[from] protocol::impair::ProfileError),
+}
+
+impl Scenario {
+    /// Parses TOML.
+    ///
+    /// # Errors
+    /// [`ScenarioError::Toml`] naming the field.
+    pub fn from_toml(text: &str) -> Result<Self, ScenarioError> {
+        Ok(toml::from_str(text)?)
+    }
+
+    /// Reads a file.
+    ///
+    /// # Errors
+    /// Unreadable or invalid.
+    pub fn from_file(path: &Path) -> Result<Self, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml(&text)
+    }
+
+    /// The impairment profile (none for an empty string).
+    ///
+    /// # Errors
+    /// A refused profile.
+    pub fn impairment_profile(&self) -> Result<ImpairmentProfile, ScenarioError> {
+        if self.impairment.trim().is_empty() {
+            return Ok(ImpairmentProfile::default());
+        }
+        Ok(self.impairment.parse()?)
+    }
+
+    /// The virtual-time trial this scenario describes.
+    ///
+    /// # Errors
+    /// A refused impairment.
+    pub fn virtual_trial(&self) -> Result<VirtualTrial, ScenarioError> {
+        let mut rig = RigConfig::thesis(self.instrument, self.environment);
+        rig.seconds = self.seconds;
+        if let Some(f) = self.frequency_hz {
+            rig.frequency_hz = f;
+        }
+        if let Some(t) = self.travel_m {
+            rig.travel_m = t;
+        }
+        rig.seed = self.seed;
+        rig.operator_hand = self.operator;
+        Ok(VirtualTrial {
+            rig,
+            compensation: self.compensation,
+            passivity: self.passivity,
+            impairment: self.impairment_profile()?,
+            limits: self.safety,
+            seconds: self.seconds,
+            settle_s: self.settle_s,
+            seed: self.seed,
+            deadband: self.deadband,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_scenario_parses_and_unknown_fields_are_named() {
+        let s = Scenario::from_toml(
+            "instrument = \"forceps\"\nenvironment = \"soft\"\nimpairment = \"delay=50ms,jitter=5ms,loss=1%\"\ncompensation = { method = \"cdob\", cutoff_rad_s = 500.0 }\n",
+        )
+        .unwrap();
+        assert_eq!(
+            s.compensation,
+            Compensation::Cdob {
+                cutoff_rad_s: 500.0,
+                rebase_rad_s: 10.0
+            }
+        );
+        assert_eq!(s.impairment_profile().unwrap().delay_ms, 50.0);
+        let e =
+            Scenario::from_toml("instrument = \"forceps\"\nenvironment = \"soft\"\nspeed = 3\n")
+                .unwrap_err();
+        assert!(e.to_string().contains("speed"), "{e}");
+        let e =
+            Scenario::from_toml("instrument = \"scalpel\"\nenvironment = \"soft\"\n").unwrap_err();
+        assert!(e.to_string().contains("scalpel"), "{e}");
+    }
+
+    #[test]
+    fn the_operator_hand_is_table_4_3_unless_given() {
+        let base = "instrument = \"forceps\"\nenvironment = \"soft\"\n";
+        let s = Scenario::from_toml(base).unwrap();
+        assert_eq!(
+            s.virtual_trial().unwrap().rig.operator_hand,
+            OperatorHand::TABLE_4_3
+        );
+        let soft =
+            format!("{base}[operator]\nstiffness_n_per_m = 300.0\ndamping_n_s_per_m = 5.0\n");
+        let hand = Scenario::from_toml(&soft)
+            .unwrap()
+            .virtual_trial()
+            .unwrap()
+            .rig
+            .operator_hand;
+        assert_eq!(
+            (hand.stiffness_n_per_m, hand.damping_n_s_per_m),
+            (300.0, 5.0)
+        );
+        let e = Scenario::from_toml(&format!("{base}[operator]\nstiffness = 300.0\n")).unwrap_err();
+        assert!(e.to_string().contains("stiffness"), "{e}");
+    }
+}

@@ -1,0 +1,295 @@
+//! Whole trials in virtual time: the stations' own cores over the in-memory impaired link.
+
+use plant::rig::{RigConfig, RigEnvironment, run_rig};
+
+use control_core::pipeline::Instrument;
+use sim::trial::{TrialMetrics, VirtualTrial, run};
+use station_runtime::core::{Compensation, PassivityConfig};
+use station_runtime::supervisor::{SafetyLimits, SafetyState};
+
+fn trial(environment: RigEnvironment, impairment: &str, seconds: f64, seed: u64) -> VirtualTrial {
+    let mut rig = RigConfig::thesis(Instrument::Forceps, environment);
+    rig.seconds = seconds;
+    VirtualTrial {
+        rig,
+        compensation: Compensation::None,
+        passivity: PassivityConfig::default(),
+        impairment: if impairment.is_empty() {
+            Default::default()
+        } else {
+            impairment.parse().expect("valid profile")
+        },
+        limits: SafetyLimits::default(),
+        seconds,
+        settle_s: 1.0,
+        seed,
+        deadband: None,
+    }
+}
+
+#[test]
+fn without_delay_the_networked_stations_track_like_the_one_process_rig() {
+    let m = run(&trial(RigEnvironment::Soft, "", 4.0, 1)).unwrap();
+    assert!(m.stable, "{m:?}");
+    assert_eq!(
+        (m.master_state, m.slave_state),
+        (SafetyState::Engaged, SafetyState::Engaged)
+    );
+    // The rig runs both sides in one loop with no link at all; the stations exchange encoded
+    // samples one period apart. Same models, same law: the tracking error agrees within 10 %
+    // or 1 % of the motion amplitude.
+    let mut rig = RigConfig::thesis(Instrument::Forceps, RigEnvironment::Soft);
+    rig.seconds = 4.0;
+    let (r, _) = run_rig(&rig).unwrap();
+    let tolerance = (0.1 * r.position_rms_error_m).max(0.01 * m.motion_amplitude_m);
+    assert!(
+        (m.position_rms_error_m - r.position_rms_error_m).abs() <= tolerance,
+        "stations {:.3} µm vs rig {:.3} µm",
+        m.position_rms_error_m * 1e6,
+        r.position_rms_error_m * 1e6
+    );
+    assert!(
+        m.peak_tip_force_n > 0.1,
+        "the forceps did grasp: {} N",
+        m.peak_tip_force_n
+    );
+    assert!(m.position_rms_error_aligned_m < 0.01 * m.motion_amplitude_m);
+}
+
+fn without_wall_time(m: &TrialMetrics) -> TrialMetrics {
+    TrialMetrics {
+        wall_s: 0.0,
+        ..m.clone()
+    }
+}
+
+#[test]
+fn a_trial_is_deterministic_per_seed() {
+    let profile = "delay=20ms,jitter=normal:3ms,loss=ge:0.01:0.3";
+    let a = run(&trial(RigEnvironment::Soft, profile, 2.0, 7)).unwrap();
+    let b = run(&trial(RigEnvironment::Soft, profile, 2.0, 7)).unwrap();
+    let c = run(&trial(RigEnvironment::Soft, profile, 2.0, 8)).unwrap();
+    assert_eq!(without_wall_time(&a), without_wall_time(&b));
+    assert_ne!(
+        a.position_rms_error_m, c.position_rms_error_m,
+        "another seed, another network"
+    );
+}
+
+#[test]
+fn fifty_ms_with_jitter_and_loss_costs_tracking_but_stays_stable_uncompensated() {
+    let clean = run(&trial(RigEnvironment::Soft, "", 6.0, 1)).unwrap();
+    let delayed = run(&trial(
+        RigEnvironment::Soft,
+        "delay=50ms,jitter=5ms,loss=1%",
+        6.0,
+        1,
+    ))
+    .unwrap();
+    assert!(delayed.stable, "{delayed:?}");
+    // The slave lags the master by about the forward delay plus the loop's own lag…
+    assert!(
+        (0.04..0.12).contains(&delayed.alignment_delay_s),
+        "lag {} s",
+        delayed.alignment_delay_s
+    );
+    // …and even forgiving that lag, tracking is several times worse than without delay.
+    assert!(
+        delayed.position_rms_error_aligned_m > 5.0 * clean.position_rms_error_aligned_m,
+        "aligned {:.2} µm vs {:.2} µm without delay",
+        delayed.position_rms_error_aligned_m * 1e6,
+        clean.position_rms_error_aligned_m * 1e6
+    );
+    assert!(delayed.peak_tip_force_n <= SafetyLimits::default().force_limit_n);
+}
+
+#[test]
+fn an_outage_puts_the_slave_in_safe_hold_and_it_rejoins_without_a_fault() {
+    // 5 ms each way; the link goes dark for 200 ms at t = 2 s.
+    let m = run(&trial(
+        RigEnvironment::Soft,
+        "delay=5ms,outage=2s+200ms",
+        5.0,
+        1,
+    ))
+    .unwrap();
+    let limits = SafetyLimits::default();
+    // SafeHold from one watchdog after the last arrival until samples return (≈ 200 ms less
+    // the watchdog, plus the delay), not a latched fault.
+    assert!(
+        (0.15..0.25).contains(&m.slave_safe_hold_s),
+        "safe hold for {} s",
+        m.slave_safe_hold_s
+    );
+    assert_eq!(m.first_fault_s, None, "{m:?}");
+    assert_eq!(
+        (m.master_state, m.slave_state),
+        (SafetyState::Engaged, SafetyState::Engaged)
+    );
+    assert!(
+        m.peak_tip_force_n <= limits.force_limit_n,
+        "{} N",
+        m.peak_tip_force_n
+    );
+    assert!(m.stable, "{m:?}");
+}
+
+/// An outage while the forceps grasp the hard block, with no delay: every method rejoins
+/// stable and tracks as it did before the outage. Guards two bugs this matrix cell exposed
+/// (`forceps-hard-outage`, `wave`: 612 % aligned error): entering `Aligning` never captured
+/// the offset to ramp out (the check ran before the supervisor decided the transition), so the
+/// wave channel never restarted, and the slave rushed 1.7 mm to the commanded position a held
+/// wave had integrated through the hold; and a wave slave restarted with its wave ramped but
+/// not its force backed off the grasp at `F_s/b`.
+#[test]
+fn after_an_outage_in_contact_every_method_rejoins_and_tracks() {
+    for (compensation, max_pct) in [
+        (Compensation::None, 20.0),
+        (Compensation::from_name("cdob").unwrap(), 20.0),
+        (Compensation::Tdpa, 30.0),
+        (Compensation::from_name("wave").unwrap(), 20.0),
+    ] {
+        let mut t = trial(RigEnvironment::Hard, "outage=5s+300ms", 8.0, 1);
+        t.compensation = compensation;
+        let m = run(&t).unwrap();
+        let pct = 100.0 * m.position_rms_error_aligned_m / m.motion_amplitude_m;
+        assert!(m.stable && m.first_fault_s.is_none(), "{}: {m:?}", m.method);
+        assert!(
+            m.slave_safe_hold_s > 0.2,
+            "{}: the outage held the slave ({} s)",
+            m.method,
+            m.slave_safe_hold_s
+        );
+        assert!(
+            pct < max_pct,
+            "{}: aligned error {pct:.1} % of the motion (allowed {max_pct} %)",
+            m.method
+        );
+    }
+}
+
+#[test]
+fn under_fifty_ms_jitter_and_loss_cdob_tracks_within_five_percent_and_beats_none() {
+    // The matrix at 50 ms ± 5 ms, 1 % each way, three seeds: `cdob` stays stable and
+    // tracks within 5 % of the motion amplitude (delay-aligned) in free motion and on the soft
+    // object; `none` is at least 3× worse in contact. On the hard block both are worse; `cdob`
+    // is still 3× better (measured: 7.6–10.7× in contact). In free motion `none` itself is
+    // within 1.5 % of the motion (3.4–4.1 µm against cdob's 1.2 µm, 2.9–3.5×), so there the
+    // bar is 2.5×.
+    for environment in [
+        RigEnvironment::Free,
+        RigEnvironment::Soft,
+        RigEnvironment::Hard,
+    ] {
+        for seed in [1, 2, 3] {
+            let base = trial(environment, "delay=50ms,jitter=5ms,loss=1%", 10.0, seed);
+            let none = run(&base).unwrap();
+            let cdob = run(&VirtualTrial {
+                compensation: Compensation::from_name("cdob").unwrap(),
+                ..base
+            })
+            .unwrap();
+            let pct =
+                |m: &TrialMetrics| 100.0 * m.position_rms_error_aligned_m / m.motion_amplitude_m;
+            let what = format!(
+                "{environment:?} seed {seed}: cdob {:.1} µm ({:.2} %), none {:.1} µm ({:.2} %)",
+                cdob.position_rms_error_aligned_m * 1e6,
+                pct(&cdob),
+                none.position_rms_error_aligned_m * 1e6,
+                pct(&none)
+            );
+            assert!(cdob.stable, "{what}: {cdob:?}");
+            assert_eq!(cdob.first_fault_s, None, "{what}");
+            if environment != RigEnvironment::Hard {
+                assert!(pct(&cdob) <= 5.0, "{what}");
+            }
+            let factor = if environment == RigEnvironment::Free {
+                2.5
+            } else {
+                3.0
+            };
+            assert!(
+                none.position_rms_error_aligned_m >= factor * cdob.position_rms_error_aligned_m,
+                "{what}: none should be {factor}× worse"
+            );
+            assert!(cdob.peak_tip_force_n <= SafetyLimits::default().force_limit_n);
+        }
+    }
+}
+
+#[test]
+fn the_passivity_controller_dissipates_an_active_force_channel() {
+    // An over-tuned force gain (K_f = 25 m/s² per N, 2.5× the rig's) makes the bilateral
+    // channel generate energy: on the soft object at 50 ms ± 5 ms, 1 %, the master's velocity
+    // limit ends the trial (0.82 s here; the gain is too high even without delay). With the TDPA
+    // controller on, the deficit its observer sees is dissipated and nothing faults. At the
+    // rig's own gain the delayed trials are stable without it (see above).
+    let run_with = |controller: bool| {
+        let mut t = trial(
+            RigEnvironment::Soft,
+            "delay=50ms,jitter=5ms,loss=1%",
+            4.0,
+            1,
+        );
+        t.rig.gains = control_core::bilateral::BilateralGains::uniform(10_000.0, 200.0, 25.0);
+        t.passivity = PassivityConfig {
+            controller,
+            ..PassivityConfig::default()
+        };
+        run(&t).unwrap()
+    };
+    let off = run_with(false);
+    assert!(!off.stable, "{off:?}");
+    assert!(off.first_fault_s.is_some(), "{off:?}");
+    let on = run_with(true);
+    assert!(on.stable, "{on:?}");
+    assert_eq!((on.first_fault_s, on.slave_reason), (None, None), "{on:?}");
+    assert!(on.peak_tip_force_n < SafetyLimits::default().force_limit_n);
+}
+
+#[test]
+fn a_saturated_slave_drive_is_not_mistaken_for_a_contact_force() {
+    // The probe in free motion asks the slave VCM for more than its 2 A rating (it tops out at
+    // about 7.7 mm/s of tip speed against the operator's 13 mm/s), so the station clamps the
+    // current. The observers must see the clamped current: when they saw the unclamped
+    // reference, the shortfall showed up as a 1.5 N "reaction force" within 0.17 s and the
+    // supervisor faulted the trial on the force limit with nothing touching the tip.
+    let mut rig = RigConfig::thesis(Instrument::Probe, RigEnvironment::Free);
+    rig.seconds = 3.0;
+    let m = run(&VirtualTrial {
+        rig,
+        ..trial(RigEnvironment::Free, "", 3.0, 1)
+    })
+    .unwrap();
+    assert!(
+        m.position_rms_error_aligned_m > 0.1 * m.motion_amplitude_m,
+        "the drive saturates and the slave falls behind: {m:?}"
+    );
+    assert_eq!((m.first_fault_s, m.slave_reason), (None, None), "{m:?}");
+    assert!(m.stable, "{m:?}");
+    assert!(m.force_rms_error_n < 0.05, "{m:?}");
+}
+
+#[test]
+fn a_soft_hand_lets_ten_ms_set_the_master_oscillating_on_the_hard_block_and_a_stiff_one_does_not() {
+    // The stiff Table 4.3 operator holds the master on its path; a 300 N/m, 5 N·s/m hand lets
+    // the delayed force channel swing it far beyond the commanded ±0.3 mm, with an error that
+    // does not grow (so only the swing tells).
+    let stiff = run(&trial(RigEnvironment::Hard, "delay=10ms", 4.0, 1)).unwrap();
+    assert!(stiff.stable && !stiff.oscillating, "{stiff:?}");
+    let mut soft_hand = trial(RigEnvironment::Hard, "delay=10ms", 4.0, 1);
+    soft_hand.rig.operator_hand = plant::environment::OperatorHand {
+        stiffness_n_per_m: 300.0,
+        damping_n_s_per_m: 5.0,
+    };
+    let soft = run(&soft_hand).unwrap();
+    assert!(soft.oscillating && !soft.stable, "{soft:?}");
+    assert!(
+        soft.motion_amplitude_m > 2.0 * sim::trial::OSCILLATION_FACTOR * 0.3e-3 / 2.0,
+        "{soft:?}"
+    );
+    // Without delay the same hand tracks.
+    soft_hand.impairment = Default::default();
+    let no_delay = run(&soft_hand).unwrap();
+    assert!(no_delay.stable && !no_delay.oscillating, "{no_delay:?}");
+}
