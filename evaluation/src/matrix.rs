@@ -16,7 +16,8 @@ use plant::rig::{RigConfig, RigEnvironment};
 use protocol::impair::ImpairmentProfile;
 use serde::Deserialize;
 use sim::trial::{SampleDeadband, TrialMetrics, VirtualTrial};
-use station_runtime::core::{Compensation, PassivityConfig};
+use station_runtime::compensation::Compensation;
+use station_runtime::core::PassivityConfig;
 use station_runtime::supervisor::SafetyLimits;
 
 /// A matrix file.
@@ -519,7 +520,7 @@ mod tests {
         assert_eq!(m.base_name(), "cdob");
         assert!((m.weber_fraction() - 0.1).abs() < 1e-12);
         let m: Method = "tdpa".parse().unwrap();
-        assert_eq!(m.compensation, Compensation::Tdpa);
+        assert_eq!(m.compensation, Compensation::Tdpa(Default::default()));
         assert_eq!(m.deadband, None);
         for bad in ["smith", "none+db0", "none+db100", "none+x10", "none+db"] {
             assert!(bad.parse::<Method>().is_err(), "{bad}");

@@ -18,7 +18,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use plant::rig::RigEnvironment;
 use control_core::pipeline::Instrument;
-use station_runtime::core::Compensation;
+use station_runtime::compensation::Compensation;
 use sim::scenario::Scenario;
 use sim::trial as sim;
 

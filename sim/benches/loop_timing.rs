@@ -11,7 +11,8 @@ use plant::rig::{RigConfig, RigEnvironment};
 
 use control_core::pipeline::Instrument;
 use sim::simulated_cores;
-use station_runtime::core::{Compensation, PassivityConfig};
+use station_runtime::compensation::Compensation;
+use station_runtime::core::PassivityConfig;
 use station_runtime::rt::{
     LoopTiming, RealtimeConfig, WaitStrategy, prepare_current_thread, run_periodic,
 };
@@ -58,7 +59,7 @@ fn main() {
             let outcomes = prepare_current_thread(&config);
             let (mut master, mut slave) = simulated_cores(
                 &RigConfig::thesis(Instrument::Forceps, RigEnvironment::Soft),
-                Compensation::None,
+                Compensation::None(Default::default()),
                 PassivityConfig::default(),
                 SafetyLimits::default(),
             )

@@ -10,7 +10,8 @@
 
 use plant::device::{SimulatedMaster, SimulatedSlave, simulated_devices};
 use plant::rig::RigConfig;
-use station_runtime::core::{BuildError, Compensation, PassivityConfig, StationCore, station_pair};
+use station_runtime::compensation::Compensation;
+use station_runtime::core::{BuildError, PassivityConfig, StationCore, station_pair};
 use station_runtime::supervisor::SafetyLimits;
 
 pub mod metrics;

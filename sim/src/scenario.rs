@@ -11,7 +11,8 @@ use protocol::impair::ImpairmentProfile;
 use serde::Deserialize;
 
 use crate::trial::{SampleDeadband, VirtualTrial};
-use station_runtime::core::{Compensation, PassivityConfig};
+use station_runtime::compensation::Compensation;
+use station_runtime::core::PassivityConfig;
 use station_runtime::supervisor::SafetyLimits;
 
 /// A trial description (see the module docs and `deploy/scenarios/*.toml`).
@@ -67,7 +68,7 @@ fn default_settle_s() -> f64 {
     1.0
 }
 fn default_compensation() -> Compensation {
-    Compensation::None
+    Compensation::None(Default::default())
 }
 
 /// A scenario could not be read.
@@ -162,10 +163,10 @@ mod tests {
         .unwrap();
         assert_eq!(
             s.compensation,
-            Compensation::Cdob {
+            Compensation::Cdob(station_runtime::compensation::cdob::Params {
                 cutoff_rad_s: 500.0,
                 rebase_rad_s: 10.0
-            }
+            })
         );
         assert_eq!(s.impairment_profile().unwrap().delay_ms, 50.0);
         let e =

@@ -43,7 +43,9 @@ use protocol::memory::MemoryLink;
 use protocol::{Expect, Frame, Heartbeat, Link, Message, Sample, decode_into};
 use serde::{Deserialize, Serialize};
 
-use station_runtime::core::{Compensation, PassivityConfig, StationCore};
+use station_runtime::core::{PassivityConfig, StationCore};
+
+use station_runtime::compensation::Compensation;
 
 use crate::metrics::TrackingSeries;
 use crate::simulated_cores;

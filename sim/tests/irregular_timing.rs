@@ -14,7 +14,8 @@ use plant::rig::{RigConfig, RigEnvironment};
 use control_core::pipeline::Instrument;
 use protocol::Sample;
 use sim::simulated_cores;
-use station_runtime::core::{Compensation, PassivityConfig};
+use station_runtime::compensation::Compensation;
+use station_runtime::core::PassivityConfig;
 use station_runtime::supervisor::{SafetyLimits, SafetyState};
 
 const PERIOD_S: f64 = 1e-4;
@@ -43,8 +44,13 @@ fn worst_force_error_n(d: Disturbance) -> (f64, bool) {
         velocity_limit_m_s: f64::MAX,
         ..SafetyLimits::default()
     };
-    let (mut master, mut slave) =
-        simulated_cores(&rig, Compensation::None, PassivityConfig::default(), limits).unwrap();
+    let (mut master, mut slave) = simulated_cores(
+        &rig,
+        Compensation::None(Default::default()),
+        PassivityConfig::default(),
+        limits,
+    )
+    .unwrap();
     master.supervisor().start();
     slave.supervisor().start();
     let mut to_slave: VecDeque<(f64, Sample)> = VecDeque::new();

@@ -6,7 +6,8 @@ use control_core::SamplePeriod;
 use control_core::pipeline::Instrument;
 use plant::rig::{RigConfig, RigEnvironment};
 use sim::simulated_cores;
-use station_runtime::core::{Compensation, PassivityConfig};
+use station_runtime::compensation::Compensation;
+use station_runtime::core::PassivityConfig;
 use station_runtime::supervisor::SafetyLimits;
 
 #[global_allocator]
@@ -18,12 +19,12 @@ fn the_station_period_does_not_allocate() {
     let mut cores_run = 0;
     for cdob in [false, true] {
         let compensation = if cdob {
-            Compensation::Cdob {
+            Compensation::Cdob(station_runtime::compensation::cdob::Params {
                 cutoff_rad_s: 1000.0,
                 rebase_rad_s: 2.0,
-            }
+            })
         } else {
-            Compensation::None
+            Compensation::None(Default::default())
         };
         let (mut master, mut slave) = simulated_cores(
             &RigConfig::thesis(Instrument::Forceps, RigEnvironment::Soft),

@@ -9,7 +9,8 @@ use control_core::pipeline::{Instrument, MASTER};
 use plant::device::{SimulatedMaster, SimulatedSlave};
 use protocol::Sample;
 use sim::simulated_cores;
-use station_runtime::core::{Compensation, PassivityConfig, StationCore};
+use station_runtime::compensation::Compensation;
+use station_runtime::core::{PassivityConfig, StationCore};
 use station_runtime::supervisor::{FaultReason, SafetyLimits, SafetyState};
 
 /// The thesis's 0.1 ms period.
@@ -21,7 +22,7 @@ fn pair(limits: SafetyLimits) -> Pair {
     assert_eq!(control_core::SamplePeriod::THESIS.as_secs(), DT);
     let (mut master, mut slave) = simulated_cores(
         &RigConfig::thesis(Instrument::Forceps, RigEnvironment::Soft),
-        Compensation::None,
+        Compensation::None(Default::default()),
         PassivityConfig::default(),
         limits,
     )

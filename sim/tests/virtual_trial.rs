@@ -4,7 +4,8 @@ use plant::rig::{RigConfig, RigEnvironment, run_rig};
 
 use control_core::pipeline::Instrument;
 use sim::trial::{TrialMetrics, VirtualTrial, run};
-use station_runtime::core::{Compensation, PassivityConfig};
+use station_runtime::compensation::Compensation;
+use station_runtime::core::PassivityConfig;
 use station_runtime::supervisor::{SafetyLimits, SafetyState};
 
 fn trial(environment: RigEnvironment, impairment: &str, seconds: f64, seed: u64) -> VirtualTrial {
@@ -12,7 +13,7 @@ fn trial(environment: RigEnvironment, impairment: &str, seconds: f64, seed: u64)
     rig.seconds = seconds;
     VirtualTrial {
         rig,
-        compensation: Compensation::None,
+        compensation: Compensation::None(Default::default()),
         passivity: PassivityConfig::default(),
         impairment: if impairment.is_empty() {
             Default::default()
@@ -144,9 +145,9 @@ fn an_outage_puts_the_slave_in_safe_hold_and_it_rejoins_without_a_fault() {
 #[test]
 fn after_an_outage_in_contact_every_method_rejoins_and_tracks() {
     for (compensation, max_pct) in [
-        (Compensation::None, 20.0),
+        (Compensation::None(Default::default()), 20.0),
         (Compensation::from_name("cdob").unwrap(), 20.0),
-        (Compensation::Tdpa, 30.0),
+        (Compensation::Tdpa(Default::default()), 30.0),
         (Compensation::from_name("wave").unwrap(), 20.0),
     ] {
         let mut t = trial(RigEnvironment::Hard, "outage=5s+300ms", 8.0, 1);

@@ -13,6 +13,7 @@
 //! - [`live`]: a live station — the core on the real-time thread, the link on an I/O thread,
 //!   lock-free rings between them, the monitor thread that records every period.
 
+pub mod compensation;
 pub mod core;
 pub mod handshake;
 pub mod histogram;

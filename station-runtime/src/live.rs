@@ -1410,7 +1410,9 @@ pub fn wire_role(role: Role) -> protocol::Role {
 mod tests {
     use super::*;
 
-    use crate::core::{Compensation, PassivityConfig, station_pair};
+    use crate::core::{PassivityConfig, station_pair};
+
+    use crate::compensation::Compensation;
     use crate::handshake::PROTOCOL_VERSION;
     use crate::supervisor::SafetyLimits;
     use control_core::pipeline::Instrument;
@@ -1549,7 +1551,7 @@ mod tests {
             pipeline,
             master,
             slave,
-            Compensation::None,
+            Compensation::None(Default::default()),
             PassivityConfig::default(),
             SafetyLimits::default(),
         )

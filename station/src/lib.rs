@@ -20,7 +20,7 @@ use protocol::{Frame, Hello, Link, LinkError};
 use recording::serve::RecordingsServer;
 use serde::Deserialize;
 
-use station_runtime::core::Compensation;
+use station_runtime::compensation::Compensation;
 
 use palpation_station::{PalpationSummary, PalpationTrial};
 use sim::scenario::Scenario;
