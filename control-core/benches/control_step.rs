@@ -5,10 +5,9 @@
 use std::hint::black_box;
 
 use control_core::SamplePeriod;
+use control_core::actuator::NominalPlant;
 use control_core::control::{MotionCommand, PdGains, RobustPositionControl};
-use control_core::observer::{
-    DisturbanceObserver, FullOrderDob, FullOrderGains, MinOrderDob, NominalPlant,
-};
+use control_core::observer::{DisturbanceObserver, FullOrderDob, FullOrderGains, MinOrderDob};
 use criterion::{Criterion, criterion_group, criterion_main};
 
 fn controllers<O: DisturbanceObserver + Clone>(

@@ -7,7 +7,6 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{DesignError, finite, non_negative, positive};
-use crate::observer::NominalPlant;
 
 /// Friction and transmission losses as a function of velocity, with separate parameters for
 /// the two directions as the EHTS identification of Table 4.2 has them:
@@ -348,6 +347,35 @@ impl ActuatorParams {
                 finite("gravity.peak_torque_nm", peak_torque_nm)?
             }
         };
+        Ok(())
+    }
+}
+
+/// What the controller believes about the actuator: nominal inertia `M_n` and force (torque)
+/// constant `K_tn` (Eq. 2.18–2.19).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NominalPlant {
+    /// Nominal mass `M_n` (kg, or kg·m² for a rotary joint).
+    pub inertia_kg: f64,
+    /// Nominal force constant `K_tn` (N/A, or N·m/A for a rotary joint).
+    pub force_constant_n_per_a: f64,
+}
+
+impl NominalPlant {
+    /// The actuator of Table 2.1 and Table 4.3 (upper half): `M_n = 0.5 kg`, `K_tn = 33 N/A`.
+    pub const TABLE_2_1: NominalPlant = NominalPlant {
+        inertia_kg: 0.5,
+        force_constant_n_per_a: 33.0,
+    };
+
+    /// Validates both values.
+    ///
+    /// # Errors
+    /// [`DesignError`] naming the first non-positive or non-finite field.
+    pub fn validate(&self) -> Result<(), DesignError> {
+        positive("inertia_kg", self.inertia_kg)?;
+        positive("force_constant_n_per_a", self.force_constant_n_per_a)?;
         Ok(())
     }
 }

@@ -41,9 +41,10 @@ use nalgebra::{Matrix2, SVector, Vector2};
 use serde::{Deserialize, Serialize};
 
 use crate::actuator::FrictionModel;
+use crate::actuator::NominalPlant;
 use crate::control::AccelerationControl;
 use crate::error::{DesignError, finite, non_negative, positive};
-use crate::observer::{COULOMB_COMPENSATION_BAND_M_S, DisturbanceObserver, NominalPlant};
+use crate::observer::{COULOMB_COMPENSATION_BAND_M_S, DisturbanceObserver};
 
 /// Which side of the bilateral pair a station is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -11,8 +11,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::actuator::NominalPlant;
 use crate::error::{DesignError, non_negative, positive};
-use crate::observer::{DisturbanceObserver, NominalPlant, ObserverEstimate};
+use crate::observer::{DisturbanceObserver, ObserverEstimate};
 
 /// Acceleration control (Eq. 2.11–2.13) with disturbance compensation:
 /// `I_ref = (M_n q̈_ref + f̂_dis) / K_tn`.

@@ -20,10 +20,11 @@
 
 use nalgebra::{Matrix3, Vector3};
 
+use crate::actuator::NominalPlant;
 use crate::actuator::{ActuatorKind, ActuatorParams};
 use crate::control::{MotionCommand, PdGains, RobustPositionControl};
 use crate::error::DesignError;
-use crate::observer::{DisturbanceObserver, MinOrderDob, NominalPlant};
+use crate::observer::{DisturbanceObserver, MinOrderDob};
 use crate::timing::SamplePeriod;
 
 /// Table 5.1: the VCM's nominal model and the position controller that pushes the probe.

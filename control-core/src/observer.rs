@@ -22,7 +22,7 @@
 use nalgebra::{DMatrix, SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
-use crate::actuator::FrictionModel;
+use crate::actuator::{FrictionModel, NominalPlant};
 use crate::error::{DesignError, positive};
 use crate::timing::SamplePeriod;
 
@@ -30,35 +30,6 @@ use crate::timing::SamplePeriod;
 /// longer stall of the loop is integrated as this long (the simulated plants cap their gap at
 /// the same figure, so the two agree about how far a device moved).
 pub const MAX_GAP_PERIODS: f64 = 100.0;
-
-/// What the controller believes about the actuator: nominal inertia `M_n` and force (torque)
-/// constant `K_tn` (Eq. 2.18–2.19).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct NominalPlant {
-    /// Nominal mass `M_n` (kg, or kg·m² for a rotary joint).
-    pub inertia_kg: f64,
-    /// Nominal force constant `K_tn` (N/A, or N·m/A for a rotary joint).
-    pub force_constant_n_per_a: f64,
-}
-
-impl NominalPlant {
-    /// The actuator of Table 2.1 and Table 4.3 (upper half): `M_n = 0.5 kg`, `K_tn = 33 N/A`.
-    pub const TABLE_2_1: NominalPlant = NominalPlant {
-        inertia_kg: 0.5,
-        force_constant_n_per_a: 33.0,
-    };
-
-    /// Validates both values.
-    ///
-    /// # Errors
-    /// [`DesignError`] naming the first non-positive or non-finite field.
-    pub fn validate(&self) -> Result<(), DesignError> {
-        positive("inertia_kg", self.inertia_kg)?;
-        positive("force_constant_n_per_a", self.force_constant_n_per_a)?;
-        Ok(())
-    }
-}
 
 /// The observer gains of a full-order DOB (Eq. 2.32f) with its filter cut-off.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

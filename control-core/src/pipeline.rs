@@ -7,10 +7,11 @@
 use serde::{Deserialize, Serialize};
 
 use crate::actuator::FrictionModel;
+use crate::actuator::NominalPlant;
 use crate::bilateral::{BilateralGains, BilateralSide, ModalBilateral, ModalRealization, Scaling};
 use crate::ehts::EhtsTransmission;
 use crate::error::DesignError;
-use crate::observer::{FullOrderDob, FullOrderGains, NominalPlant, ReactionForceObserver};
+use crate::observer::{FullOrderDob, FullOrderGains, ReactionForceObserver};
 use crate::timing::SamplePeriod;
 
 /// The instrument on the slave.
@@ -127,4 +128,24 @@ impl BilateralPipeline {
         let law = ModalBilateral::new(gains, scaling, realization)?;
         Ok(Self { master, slave, law })
     }
+}
+
+/// Gains of the hold behaviours outside `Engaged`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HoldGains {
+    /// Slave pose hold, position gain (1/s²).
+    pub kp_per_s2: f64,
+    /// Slave pose hold, velocity gain (1/s).
+    pub kv_per_s: f64,
+    /// Master damping when limp (1/s).
+    pub master_damping_per_s: f64,
+}
+
+impl HoldGains {
+    /// Table 4.3's K_p and K_v for the hold; light damping on the master.
+    pub const TABLE_4_3: HoldGains = HoldGains {
+        kp_per_s2: 10_000.0,
+        kv_per_s: 200.0,
+        master_damping_per_s: 20.0,
+    };
 }

@@ -42,8 +42,9 @@ use palpation::tissue::{Cohort, Specimen, TissueError};
 use plant::actuator::{SensorParams, SimulatedActuator};
 use plant::environment::{Environment, FreeSpace};
 use rand::SeedableRng;
+use recording::record::RecordingMetadata;
 use recording::record::{PALPATION_METADATA, PalpationRecord};
-use recording::writer::{FLUSH_INTERVAL, RecordingMetadata, RecordingWriter};
+use recording::writer::{FLUSH_INTERVAL, RecordingWriter};
 use serde::{Deserialize, Serialize};
 
 use station_runtime::live::{RecordingTarget, StopRequest, TimingSummary};

@@ -5,6 +5,7 @@
 use std::f64::consts::PI;
 
 use control_core::SamplePeriod;
+use control_core::actuator::NominalPlant;
 use control_core::actuator::{ActuatorParams, FrictionModel};
 use control_core::analysis::loops::dob_loop;
 use control_core::analysis::{Mismatch, ObserverTransfer};
@@ -12,7 +13,7 @@ use control_core::control::{
     ForceGain, MotionCommand, PdGains, RobustForceControl, RobustPositionControl,
 };
 use control_core::observer::{
-    DisturbanceObserver, FullOrderDob, FullOrderGains, MinOrderDob, NominalPlant, ObserverModel,
+    DisturbanceObserver, FullOrderDob, FullOrderGains, MinOrderDob, ObserverModel,
     PseudoDifferentiator, ReactionForceObserver,
 };
 use plant::actuator::{SensorNoise, SensorParams, SimulatedActuator};

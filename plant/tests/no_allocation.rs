@@ -5,6 +5,7 @@
 use alloc_counter::allocations;
 
 use control_core::SamplePeriod;
+use control_core::actuator::NominalPlant;
 use control_core::actuator::{ActuatorParams, FrictionModel};
 use control_core::bilateral::{
     BilateralGains, BilateralSide, ModalBilateral, ModalRealization, Role, Scaling, SideState,
@@ -16,8 +17,7 @@ use control_core::control::{
 use control_core::ehts::{EhtsTransmission, TABLE_4_2_FORCEPS};
 use control_core::forceps::SliderCrank;
 use control_core::observer::{
-    AnyDob, DobDesign, FullOrderDob, FullOrderGains, MinOrderDob, NominalPlant,
-    ReactionForceObserver,
+    AnyDob, DobDesign, FullOrderDob, FullOrderGains, MinOrderDob, ReactionForceObserver,
 };
 use plant::actuator::{SensorNoise, SensorParams, SimulatedActuator};
 use plant::environment::{

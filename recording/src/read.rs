@@ -8,12 +8,12 @@ use std::path::Path;
 
 use mcap::read::Options;
 
-use crate::RecordingError;
+use crate::error::RecordingError;
+use crate::record::RecordingMetadata;
 use crate::record::{
     COMMANDS_TOPIC, EVENTS_TOPIC, LINK_TOPIC, PALPATION_FIELDS, PALPATION_TOPIC, PERIOD_FIELDS,
     STATE_TOPIC,
 };
-use crate::writer::RecordingMetadata;
 
 /// A JSON message's fields.
 pub type JsonObject = serde_json::Map<String, serde_json::Value>;

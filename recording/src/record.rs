@@ -442,3 +442,8 @@ mod tests {
         }
     }
 }
+
+/// Named groups of strings stored as MCAP metadata records (resolved config, impairment,
+/// versions, clocks).
+pub type RecordingMetadata =
+    std::collections::BTreeMap<String, std::collections::BTreeMap<String, String>>;

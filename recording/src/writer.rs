@@ -22,11 +22,11 @@ use mcap::records::{MessageHeader, Metadata};
 use mcap::{WriteOptions, Writer};
 use serde::Serialize;
 
-use crate::RecordingError;
+use crate::error::RecordingError;
 use crate::record::{
     COMMAND_FIELDS, COMMANDS_TOPIC, CommandEvent, EVENT_FIELDS, EVENTS_TOPIC, LINK_FIELDS,
     LINK_TOPIC, LinkRecord, PALPATION_FIELDS, PALPATION_TOPIC, PERIOD_FIELDS, PalpationRecord,
-    PeriodRecord, STATE_TOPIC, TransitionEvent, json_schema,
+    PeriodRecord, RecordingMetadata, STATE_TOPIC, TransitionEvent, json_schema,
 };
 
 /// The longest a record may wait in the writer before it is on disk in a closed chunk.
@@ -34,10 +34,6 @@ pub const FLUSH_INTERVAL: Duration = Duration::from_millis(100);
 
 /// The MCAP profile string: plain JSON channels, no ROS.
 const PROFILE: &str = "";
-
-/// Named groups of strings stored as MCAP metadata records (resolved config, impairment,
-/// versions, clocks).
-pub type RecordingMetadata = BTreeMap<String, BTreeMap<String, String>>;
 
 /// What a finished (or abandoned) writer wrote.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

@@ -18,7 +18,7 @@ use std::time::Duration;
 
 use protocol::clock::{Clock, MonotonicClock};
 
-use crate::DirectionStats;
+use crate::stats::DirectionStats;
 
 /// Sleep-then-spin waiting on `CLOCK_MONOTONIC`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -53,7 +53,7 @@ pub struct Held {
     /// Its bytes.
     pub data: Vec<u8>,
     /// Its share of the direction's held-bytes bound, given back when it is gone.
-    pub bytes: crate::Reservation,
+    pub bytes: crate::budget::Reservation,
 }
 
 impl Held {
@@ -246,7 +246,7 @@ mod tests {
                 release_ns: 0,
                 order: u64::from(order),
                 data: vec![order; 2],
-                bytes: crate::Reservation::untracked(),
+                bytes: crate::budget::Reservation::untracked(),
             })
             .unwrap();
         }
@@ -281,7 +281,7 @@ mod tests {
                 release_ns: start + ms * 1_000_000,
                 order,
                 data: vec![ms as u8],
-                bytes: crate::Reservation::untracked(),
+                bytes: crate::budget::Reservation::untracked(),
             })
             .unwrap();
         }

@@ -16,11 +16,10 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use plant::rig::RigEnvironment;
 use control_core::pipeline::Instrument;
-use station_runtime::compensation::Compensation;
+use plant::rig::RigEnvironment;
 use sim::scenario::Scenario;
-use sim::trial as sim;
+use station_runtime::compensation::Compensation;
 
 #[derive(Parser)]
 #[command(version, about = "Virtual-time Telehaptic trials")]
@@ -129,9 +128,8 @@ fn live_metrics(
         trial.limits,
     )?;
     let scaling = core.scaling();
-    let metrics =
-        sim::metrics::from_recordings(&m, &s, scaling.alpha, scaling.beta, settle_s)
-            .map_err(anyhow::Error::msg)?;
+    let metrics = sim::metrics::from_recordings(&m, &s, scaling.alpha, scaling.beta, settle_s)
+        .map_err(anyhow::Error::msg)?;
     if json {
         println!("{}", serde_json::to_string_pretty(&metrics)?);
     } else {
@@ -245,9 +243,7 @@ fn main() -> Result<()> {
         s.impairment = i;
     }
     if let Some(k) = deadband_percent {
-        s.deadband = Some(sim::trial::SampleDeadband::with_weber_fraction(
-            k / 100.0,
-        ));
+        s.deadband = Some(sim::trial::SampleDeadband::with_weber_fraction(k / 100.0));
     }
     if let Some(seed) = seed {
         s.seed = seed;
@@ -256,7 +252,7 @@ fn main() -> Result<()> {
         s.seconds = seconds;
     }
     let trial = s.virtual_trial().context("building the trial")?;
-    let m = sim::run(&trial).context("running the trial")?;
+    let m = sim::trial::run(&trial).context("running the trial")?;
     if json {
         println!("{}", serde_json::to_string_pretty(&m)?);
         return Ok(());

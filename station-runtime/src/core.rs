@@ -61,15 +61,15 @@
 use control_core::bilateral::{ModalBilateral, Role, SideState};
 use control_core::device::Device;
 use control_core::passivity::{TdpaOutput, TdpaPort};
-use control_core::pipeline::{BilateralPipeline, StationSide};
+use control_core::pipeline::{BilateralPipeline, HoldGains, StationSide};
 use nalgebra::SVector;
 use protocol::{SafetyFlags, Sample};
 use serde::{Deserialize, Serialize};
 
-use crate::compensation::{
-    BuildContext, Compensation, DelayCompensation, LawChoice, LawStage, MethodState, Outgoing,
-    RemoteStage, axes1, first,
+use crate::compensation::stage::{
+    BuildContext, DelayCompensation, LawChoice, LawStage, Outgoing, RemoteStage, axes1, first,
 };
+use crate::compensation::{Compensation, MethodState};
 use crate::supervisor::{FaultReason, SafetyState, Supervisor, SupervisorInputs};
 
 /// The TDPA passivity observer and controller of a trial ([`control_core::passivity`]). The
@@ -96,26 +96,6 @@ impl Default for PassivityConfig {
             max_damping_n_s_m: default_max_damping(),
         }
     }
-}
-
-/// Gains of the hold behaviours outside `Engaged`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct HoldGains {
-    /// Slave pose hold, position gain (1/s²).
-    pub kp_per_s2: f64,
-    /// Slave pose hold, velocity gain (1/s).
-    pub kv_per_s: f64,
-    /// Master damping when limp (1/s).
-    pub master_damping_per_s: f64,
-}
-
-impl HoldGains {
-    /// Table 4.3's K_p and K_v for the hold; light damping on the master.
-    pub const TABLE_4_3: HoldGains = HoldGains {
-        kp_per_s2: 10_000.0,
-        kv_per_s: 200.0,
-        master_damping_per_s: 20.0,
-    };
 }
 
 /// The newest remote sample and when it arrived.

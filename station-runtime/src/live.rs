@@ -67,8 +67,9 @@ use protocol::{
     ControlCommand, ControlMessage, Expect, Frame, Heartbeat, Hello, Link, Message, RejectReason,
     Sample, decode_into,
 };
+use recording::record::RecordingMetadata;
 use recording::record::{CommandEvent, PeriodRecord, TransitionEvent};
-use recording::writer::{FLUSH_INTERVAL, RecordingMetadata, RecordingWriter};
+use recording::writer::{FLUSH_INTERVAL, RecordingWriter};
 use serde::Serialize;
 
 use crate::core::{PeriodOutput, StationCore};

@@ -13,8 +13,8 @@ use protocol::status::StationStatus;
 use protocol::zenoh_link::ZenohConfig;
 use zenoh::sample::SampleKind;
 
-use crate::http::AppState;
 use crate::registry::{Registry, StationId};
+use crate::state::AppState;
 
 /// The largest status document accepted (bytes): a station's is about 1.5 kB.
 pub const MAX_STATUS_BYTES: usize = 64 * 1024;

@@ -12,6 +12,7 @@
 
 pub mod config;
 pub mod discovery;
+pub mod error;
 pub mod http;
 pub mod live;
 pub mod prometheus;
@@ -19,4 +20,5 @@ pub mod recordings;
 pub mod registry;
 pub mod security;
 pub mod serve;
+pub mod state;
 pub mod summary;

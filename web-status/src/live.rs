@@ -20,7 +20,7 @@ use axum::http::{StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{Html, IntoResponse, Response};
 
-use crate::http::AppState;
+use crate::state::AppState;
 
 /// How often the event stream sends.
 pub const LIVE_INTERVAL: Duration = Duration::from_millis(250);

@@ -12,9 +12,10 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use clap::Parser;
 use web_status::config::WebStatusConfig;
-use web_status::http::{AppState, router};
+use web_status::http::router;
 use web_status::registry::Registry;
 use web_status::security::Security;
+use web_status::state::AppState;
 
 /// Serves station health, Prometheus metrics and a JSON API, from what the stations publish
 /// over Zenoh.

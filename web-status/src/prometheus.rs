@@ -9,8 +9,8 @@
 
 use std::fmt::Write;
 
-use crate::http::HttpMetrics;
 use crate::registry::StationView;
+use crate::state::HttpMetrics;
 
 /// One metric family being written.
 struct Family<'a> {

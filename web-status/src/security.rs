@@ -13,7 +13,7 @@ use axum::extract::{ConnectInfo, Request};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 
-use crate::http::ErrorBody;
+use crate::error::ErrorBody;
 
 /// Clients tracked per limiter; beyond it, idle buckets are forgotten (a full bucket is the
 /// same as none).

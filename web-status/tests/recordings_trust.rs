@@ -13,10 +13,11 @@ use protocol::keyexpr::TrialName;
 use protocol::operator::OperatorKey;
 use recording::serve::{RecordingsServer, ServeLimits};
 use tower::ServiceExt;
-use web_status::http::{AppState, router};
+use web_status::http::router;
 use web_status::recordings::{FetchError, RecordingId, RecordingsClient};
 use web_status::registry::Registry;
 use web_status::security::Security;
+use web_status::state::AppState;
 use zenoh::Wait;
 
 const TOKEN: &str = "recordings-trust-token-0123";

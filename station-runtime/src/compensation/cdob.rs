@@ -23,7 +23,7 @@ use nalgebra::SVector;
 use protocol::{Sample, SlaveReference};
 use serde::{Deserialize, Serialize};
 
-use super::{
+use crate::compensation::stage::{
     BuildContext, Compensated, DelayCompensation, LawChoice, LawStage, Outgoing, RemoteStage,
     axes1, first,
 };

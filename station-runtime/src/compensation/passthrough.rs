@@ -7,7 +7,9 @@ use control_core::bilateral::SideState;
 use protocol::Sample;
 use serde::{Deserialize, Serialize};
 
-use super::{BuildContext, Compensated, DelayCompensation, LawChoice, LawStage, Outgoing};
+use crate::compensation::stage::{
+    BuildContext, Compensated, DelayCompensation, LawChoice, LawStage, Outgoing,
+};
 
 /// The method's name.
 pub const NAME: &str = "passthrough";

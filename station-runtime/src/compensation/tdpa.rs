@@ -6,7 +6,7 @@
 use control_core::DesignError;
 use serde::{Deserialize, Serialize};
 
-use super::{BuildContext, DelayCompensation};
+use crate::compensation::stage::{BuildContext, DelayCompensation};
 
 /// The method's name.
 pub const NAME: &str = "tdpa";

@@ -7,7 +7,9 @@ use control_core::bilateral::{Role, Scaling};
 use control_core::wave::{WaveMaster, WaveParams, WaveSlave};
 use serde::{Deserialize, Serialize};
 
-use super::{BuildContext, DelayCompensation, LawChoice, LawStage, Outgoing, first};
+use crate::compensation::stage::{
+    BuildContext, DelayCompensation, LawChoice, LawStage, Outgoing, first,
+};
 
 /// The method's name.
 pub const NAME: &str = "wave";
