@@ -14,7 +14,8 @@
 use std::time::{Duration, Instant};
 
 use protocol::clock::{Clock, MonotonicClock};
-use protocol::impair::{Impaired, ImpairmentProfile};
+use protocol::impair::ImpairmentProfile;
+use protocol::impaired::Impaired;
 use protocol::keyexpr::TrialName;
 use protocol::memory::MemoryLink;
 use protocol::zenoh_link::{ZenohConfig, ZenohLink};

@@ -8,12 +8,13 @@
 //! - [`keyexpr`]: `telehaptic/<trial>/<role>/<stream>` key expressions;
 //! - [`clock`]: monotonic and hand-driven clocks;
 //! - [`link`]: the `Link` trait, and [`memory`] its in-memory pair;
-//! - [`impair`]: seeded latency, jitter, loss, reordering, duplication, rate limits and outages
-//!   around any link;
+//! - [`impair`]: the impairment profile and model, pure: seeded latency, jitter, loss,
+//!   reordering, duplication, rate limits and outages; [`impaired`] applies them to any link;
 //! - [`timing`]: RTT, clock offset, one-way delay, jitter and loss statistics from the
 //!   timestamps every sample carries;
 //! - [`deadband`]: the perceptual deadband codec for haptic data reduction;
-//! - [`status`]: the JSON status any client can read;
+//! - [`status`]: the JSON status any client can read; [`supervision`], the channel it and
+//!   operator commands travel on, apart from the peer's link;
 //! - [`recordings`]: how a station serves its recordings to other hosts (keys, documents);
 //! - `zenoh_link` (feature `zenoh`, on by default): the Zenoh link;
 //! - `quic_link` (feature `quic`, on by default): QUIC datagrams point to point (quinn).
@@ -24,6 +25,7 @@
 pub mod clock;
 pub mod deadband;
 pub mod impair;
+pub mod impaired;
 pub mod keyexpr;
 pub mod link;
 pub mod memory;
@@ -34,6 +36,7 @@ pub mod quic_link;
 pub mod recordings;
 pub mod sequence;
 pub mod status;
+pub mod supervision;
 pub mod timing;
 #[cfg(feature = "zenoh")]
 pub mod zenoh_link;

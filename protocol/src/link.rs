@@ -9,8 +9,6 @@ use std::time::Duration;
 
 use thiserror::Error;
 
-use crate::status::StationStatus;
-
 use crate::message::{EncodeError, MAX_FRAME_BYTES, Message, encode};
 
 /// One encoded frame, stored inline.
@@ -213,27 +211,6 @@ pub trait Link {
     /// queued, since it opened; transports without such a check refuse none.
     fn frames_refused(&self) -> u64 {
         0
-    }
-
-    /// Publishes this station's status where monitoring clients read it. Returns whether the
-    /// transport has a status channel: the default (in-memory and point-to-point links) has
-    /// none and publishes nothing.
-    ///
-    /// # Errors
-    /// [`LinkError`] when the transport has a status channel and publishing failed.
-    fn publish_status(&mut self, status: &StationStatus) -> Result<bool, LinkError> {
-        let _ = status;
-        Ok(false)
-    }
-
-    /// The next operator command frame addressed to this station (e-stop, acknowledge from a
-    /// status service), kept apart from the peer's control frames so that only `Control`
-    /// messages are taken from it. The default (links without a command channel) has none.
-    ///
-    /// # Errors
-    /// The transport failed.
-    fn try_recv_command(&mut self) -> Result<Option<Frame>, LinkError> {
-        Ok(None)
     }
 }
 

@@ -51,6 +51,7 @@ use crate::link::{
 };
 use crate::message::Role;
 use crate::status::StationStatus;
+use crate::supervision::Supervision;
 
 /// The `ZENOH_RUNTIME` layout for stations (and the site router): every Zenoh runtime handed
 /// over to `app`, so one worker thread does Zenoh's I/O (see the module docs for the
@@ -436,6 +437,17 @@ impl ZenohLink {
     pub fn controls(&self) -> FrameReceiver {
         FrameReceiver(self.controls.clone())
     }
+
+    /// This station's status and command channel, on the same session (the command
+    /// subscriber lives as long as this link).
+    #[must_use]
+    pub fn supervision(&self) -> ZenohSupervision {
+        ZenohSupervision {
+            session: self.session.clone(),
+            status_key: self.status_key.clone(),
+            commands: self.commands.clone(),
+        }
+    }
 }
 
 impl Link for ZenohLink {
@@ -465,24 +477,33 @@ impl Link for ZenohLink {
         self.controls.pop()
     }
 
-    fn try_recv_command(&mut self) -> Result<Option<Frame>, LinkError> {
-        self.commands.pop()
-    }
-
     fn frames_refused(&self) -> u64 {
         self.samples.refused() + self.controls.refused() + self.commands.refused()
     }
+}
 
-    /// Publishes the status as JSON on `telehaptic/<trial>/<role>/status`.
-    fn publish_status(&mut self, status: &StationStatus) -> Result<bool, LinkError> {
+/// A Zenoh station's status and command channel ([`ZenohLink::supervision`]): status as JSON
+/// on `telehaptic/<trial>/<role>/status`, commands from `…/command`.
+#[derive(Debug, Clone)]
+pub struct ZenohSupervision {
+    session: zenoh::Session,
+    status_key: String,
+    commands: Arc<FrameQueue>,
+}
+
+impl Supervision for ZenohSupervision {
+    fn publish_status(&mut self, status: &StationStatus) -> Result<(), LinkError> {
         let json = status
             .to_json()
             .map_err(|_| LinkError::Transport("status is not valid JSON"))?;
         self.session
             .put(&self.status_key, json)
             .wait()
-            .map_err(transport)?;
-        Ok(true)
+            .map_err(transport)
+    }
+
+    fn try_recv_command(&mut self) -> Result<Option<Frame>, LinkError> {
+        self.commands.pop()
     }
 }
 

@@ -5,7 +5,8 @@ use std::net::UdpSocket;
 use std::time::{Duration, Instant};
 
 use protocol::clock::{Clock, ManualClock, MonotonicClock, OffsetClock};
-use protocol::impair::{Impaired, ImpairmentProfile, Jitter};
+use protocol::impair::{ImpairmentProfile, Jitter};
+use protocol::impaired::Impaired;
 use protocol::memory::MemoryLink;
 use protocol::timing::LinkTiming;
 use protocol::{Expect, Frame, Link, MAX_FRAME_BYTES, Message, Sample, decode, encode};

@@ -3,7 +3,8 @@
 //! what was configured, for several seeds.
 
 use protocol::clock::{Clock, ManualClock};
-use protocol::impair::{Impaired, ImpairmentProfile, Jitter, Loss};
+use protocol::impair::{ImpairmentProfile, Jitter, Loss};
+use protocol::impaired::Impaired;
 use protocol::memory::MemoryLink;
 use protocol::{Frame, Link};
 

@@ -56,13 +56,15 @@ use std::time::{Duration, Instant};
 
 use control_core::bilateral::Role;
 use protocol::clock::MonotonicClock;
-use protocol::impair::{Impaired, ImpairmentProfile};
+use protocol::impair::ImpairmentProfile;
+use protocol::impaired::Impaired;
 use protocol::operator::{CommandError, CommandVerifier, ReceivedCommand};
 use protocol::sequence::{JumpBound, SeqVerdict, SequenceTracker};
 use protocol::status::{
     LinkStatus, LoopStatus, MAX_TRACE_POINTS, RecorderStatus, StationStatus, TRACE_RATE_HZ,
     TracePoint, TrackingStatus,
 };
+use protocol::supervision::Supervision;
 use protocol::{
     ControlCommand, ControlMessage, Expect, Frame, Heartbeat, Hello, Link, Message, RejectReason,
     Sample, decode_into,
@@ -444,8 +446,9 @@ struct LinkRings {
 
 /// The link thread's loop: until `stop_link`, forward samples both ways (incoming only while
 /// paired), run the handshake, take commands and publish status.
-fn pump<L: Link>(
+fn pump<L: Link, S: Supervision>(
     mut link: L,
+    mut supervision: S,
     Peering {
         role,
         hello,
@@ -565,7 +568,7 @@ fn pump<L: Link>(
         }
         // Operator commands: a signed envelope from this site's operator, or a bare `Control`
         // frame (only its e-stop is taken); anything else is refused.
-        while let Ok(Some(frame)) = link.try_recv_command() {
+        while let Ok(Some(frame)) = supervision.try_recv_command() {
             let event = match verifier.check(frame.as_slice(), protocol::operator::unix_now_ns()) {
                 Ok(ReceivedCommand::Verified { command, origin }) => {
                     take_operator_command(command.command, Some(origin), name, shared)
@@ -634,7 +637,7 @@ fn pump<L: Link>(
             }
         }
         while let Ok(s) = status.try_recv() {
-            if let Err(e) = link.publish_status(&s) {
+            if let Err(e) = supervision.publish_status(&s) {
                 tracing::warn!(station = name, error = %e, "status not published");
             }
         }
@@ -1086,13 +1089,13 @@ fn monitor_loop(
     }
 }
 
-/// Runs `core` live for `options.seconds` over the link `open_link` creates (on the link
-/// thread, so the transport need not be `Send`).
+/// Runs `core` live for `options.seconds` over the peer link and the status and command
+/// channel that `open_link` creates (on the link thread, so the transport need not be `Send`).
 ///
 /// # Errors
 /// [`LiveError`] when the link or recording cannot be opened, the peer refuses the handshake,
 /// or a thread fails.
-pub fn run_live<D, L, F>(
+pub fn run_live<D, L, S, F>(
     role: Role,
     mut core: StationCore<D>,
     open_link: F,
@@ -1101,7 +1104,8 @@ pub fn run_live<D, L, F>(
 where
     D: Device + Send + 'static,
     L: Link,
-    F: FnOnce() -> Result<L, String> + Send + 'static,
+    S: Supervision,
+    F: FnOnce() -> Result<(L, S), String> + Send + 'static,
 {
     let (out_tx, out_rx) = rtrb::RingBuffer::<Sample>::new(RING_CAPACITY);
     let (in_tx, mut in_rx) = rtrb::RingBuffer::<Sample>::new(RING_CAPACITY);
@@ -1180,13 +1184,13 @@ where
                     tracing::warn!(station = role_name(role), why = %why, "link thread: real-time setting not applied");
                 }
                 match open_link() {
-                Ok(link) => {
+                Ok((link, supervision)) => {
                     let _ = ready_tx.send(Ok(()));
                     if impairment == ImpairmentProfile::default() {
-                        pump(link, peering, rings, &status_rx, &shared, packer);
+                        pump(link, supervision, peering, rings, &status_rx, &shared, packer);
                     } else {
                         match Impaired::new(link, MonotonicClock::new(), impairment) {
-                            Ok(l) => pump(l, peering, rings, &status_rx, &shared, packer),
+                            Ok(l) => pump(l, supervision, peering, rings, &status_rx, &shared, packer),
                             Err(e) => {
                                 let _ = ready_tx.send(Err(e.to_string()));
                             }
@@ -1421,6 +1425,7 @@ mod tests {
     use plant::rig::{RigConfig, RigEnvironment};
     use protocol::LinkError;
     use protocol::memory::MemoryLink;
+    use protocol::supervision::Unwatched;
 
     fn hello(role: Role, digest: u64) -> Hello {
         Hello {
@@ -1561,15 +1566,17 @@ mod tests {
 
     /// Runs a slave (on its own thread) and a master live over the two links; the master's
     /// result and the slave's summary.
-    fn run_pair<LM, LS>(
-        master_link: LM,
-        slave_link: LS,
+    fn run_pair<LM, SM, LS, SS>(
+        master_link: (LM, SM),
+        slave_link: (LS, SS),
         master_options: LiveOptions,
         slave_options: LiveOptions,
     ) -> (Result<LiveSummary, LiveError>, LiveSummary)
     where
         LM: Link + Send + 'static,
+        SM: Supervision + Send + 'static,
         LS: Link + Send + 'static,
+        SS: Supervision + Send + 'static,
     {
         let (master, slave) = cores();
         let slave_run = std::thread::spawn(move || {
@@ -1589,8 +1596,8 @@ mod tests {
         let (a, b) = MemoryLink::pair(4096);
         let dir = tempfile::tempdir().unwrap();
         let (m, s) = run_pair(
-            a,
-            b,
+            (a, Unwatched),
+            (b, Unwatched),
             options(Role::Master, 7, 0.5, None),
             options(Role::Slave, 7, 0.5, Some(dir.path().join("s.mcap"))),
         );
@@ -1633,8 +1640,8 @@ mod tests {
     fn a_slave_refuses_a_master_with_other_parameters_and_both_say_why() {
         let (a, b) = MemoryLink::pair(4096);
         let (m, s) = run_pair(
-            a,
-            b,
+            (a, Unwatched),
+            (b, Unwatched),
             options(Role::Master, 2, 0.4, None),
             options(Role::Slave, 1, 0.4, None),
         );
@@ -1670,7 +1677,7 @@ mod tests {
         commands: Vec<(u32, Inject)>,
         key: protocol::operator::OperatorKey,
         station_key: String,
-        operator_queue: Vec<Frame>,
+        operator_queue: Arc<std::sync::Mutex<Vec<Frame>>>,
         forge_next: bool,
         held_sample: Option<Frame>,
     }
@@ -1681,17 +1688,19 @@ mod tests {
             role: Role,
             key_file: &std::path::Path,
             commands: Vec<(u32, Inject)>,
-        ) -> Self {
-            Self {
+        ) -> (Self, TestOperator) {
+            let queue = Arc::new(std::sync::Mutex::new(Vec::new()));
+            let link = Self {
                 inner,
                 polls: 0,
                 commands,
                 key: protocol::operator::OperatorKey::read_or_create(key_file).unwrap(),
                 station_key: format!("telehaptic/memory/{}/command", role_name(role)),
-                operator_queue: Vec::new(),
+                operator_queue: queue.clone(),
                 forge_next: false,
                 held_sample: None,
-            }
+            };
+            (link, TestOperator(queue))
         }
     }
 
@@ -1731,6 +1740,8 @@ mod tests {
                     }
                     Inject::Unsigned(c) => self
                         .operator_queue
+                        .lock()
+                        .unwrap()
                         .push(Frame::encode(1, &Message::Control(m(c))).unwrap()),
                     Inject::Signed(c) => {
                         let env = self
@@ -1742,14 +1753,27 @@ mod tests {
                                 protocol::operator::unix_now_ns(),
                             )
                             .unwrap();
-                        self.operator_queue.push(Frame::from_slice(&env).unwrap());
+                        self.operator_queue
+                            .lock()
+                            .unwrap()
+                            .push(Frame::from_slice(&env).unwrap());
                     }
                 }
             }
             self.inner.try_recv_control()
         }
+    }
+
+    /// The operator channel [`CommandsAfter`] fills.
+    struct TestOperator(Arc<std::sync::Mutex<Vec<Frame>>>);
+
+    impl Supervision for TestOperator {
+        fn publish_status(&mut self, _status: &StationStatus) -> Result<(), protocol::LinkError> {
+            Ok(())
+        }
         fn try_recv_command(&mut self) -> Result<Option<Frame>, protocol::LinkError> {
-            Ok((!self.operator_queue.is_empty()).then(|| self.operator_queue.remove(0)))
+            let mut q = self.0.lock().unwrap();
+            Ok((!q.is_empty()).then(|| q.remove(0)))
         }
     }
 
@@ -1774,7 +1798,7 @@ mod tests {
         let slave_link =
             CommandsAfter::new(b, Role::Slave, &key, vec![(8_000, Inject::ForgedJump)]);
         let (m, s) = run_pair(
-            a,
+            (a, Unwatched),
             slave_link,
             options(Role::Master, 7, 2.0, None),
             options(Role::Slave, 7, 2.0, Some(dir.path().join("s.mcap"))),

@@ -15,8 +15,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use control_core::bilateral::Role;
 use protocol::keyexpr::TrialName;
-use protocol::zenoh_link::{ZenohConfig, ZenohLink};
-use protocol::{Frame, Hello, Link, LinkError};
+use protocol::status::StationStatus;
+use protocol::supervision::Supervision;
+use protocol::zenoh_link::{ZenohConfig, ZenohLink, ZenohSupervision};
+use protocol::{Frame, Hello, LinkError};
 use recording::serve::RecordingsServer;
 use serde::Deserialize;
 
@@ -452,40 +454,20 @@ fn new_recording(
     Ok(Some(RecordingTarget { path, metadata }))
 }
 
-/// The station's Zenoh link together with the server of its recordings, which lives as long.
+/// The station's status and command channel together with the server of its recordings,
+/// which lives as long.
 #[derive(Debug)]
-struct ServingLink {
-    link: ZenohLink,
+struct StationServices {
+    supervision: ZenohSupervision,
     _recordings: Option<RecordingsServer>,
 }
 
-impl Link for ServingLink {
-    fn send_sample(&mut self, frame: &Frame) -> Result<(), LinkError> {
-        self.link.send_sample(frame)
-    }
-    fn try_recv_sample(&mut self) -> Result<Option<Frame>, LinkError> {
-        self.link.try_recv_sample()
-    }
-    fn send_samples(&mut self, frames: &[Frame]) -> Result<(), LinkError> {
-        self.link.send_samples(frames)
-    }
-    fn send_control(&mut self, frame: &Frame) -> Result<(), LinkError> {
-        self.link.send_control(frame)
-    }
-    fn try_recv_control(&mut self) -> Result<Option<Frame>, LinkError> {
-        self.link.try_recv_control()
-    }
-    fn publish_status(
-        &mut self,
-        status: &protocol::status::StationStatus,
-    ) -> Result<bool, LinkError> {
-        self.link.publish_status(status)
+impl Supervision for StationServices {
+    fn publish_status(&mut self, status: &StationStatus) -> Result<(), LinkError> {
+        self.supervision.publish_status(status)
     }
     fn try_recv_command(&mut self) -> Result<Option<Frame>, LinkError> {
-        self.link.try_recv_command()
-    }
-    fn frames_refused(&self) -> u64 {
-        self.link.frames_refused()
+        self.supervision.try_recv_command()
     }
 }
 
@@ -558,10 +540,11 @@ pub fn run_station(role: Role, args: &StationArgs) -> Result<LiveSummary> {
             )?),
             None => None,
         };
-        Ok(ServingLink {
-            link,
+        let services = StationServices {
+            supervision: link.supervision(),
             _recordings: recordings,
-        })
+        };
+        Ok((link, services))
     };
     tracing::info!(
         station = role_name(role),
@@ -653,10 +636,7 @@ pub fn run_palpation(
                 limits,
             )
             .map_err(anyhow::Error::msg)?;
-            Some(ServingLink {
-                link,
-                _recordings: Some(server),
-            })
+            Some((link, server))
         }
         _ => None,
     };

@@ -1,6 +1,6 @@
 //! No file of a crate imports another file of the same crate in a circle.
 //!
-//! Every workspace crate's `src/` is read as a module tree (`lib.rs`/`main.rs` the root,
+//! Every workspace crate's `src/` is read as a module tree (`lib.rs`, else `main.rs`, the root,
 //! `a.rs` or `a/mod.rs` the module `a`, `a/b.rs` the module `a::b`). A file *uses* a module
 //! when its code (comments and string literals stripped; `mod` declarations are not uses)
 //! names a path into it: `crate::a::…`, `super::…`, `self::…`, or a child module by name.
@@ -124,6 +124,9 @@ fn modules(src: &Path) -> BTreeMap<String, PathBuf> {
                 }
             } else if p.extension().is_some_and(|x| x == "rs") {
                 match name.as_str() {
+                    // A crate with a library and a binary: `main.rs` is a crate of its own
+                    // (it sees the library as an external crate), so the library is read.
+                    "main" if prefix.is_empty() && dir.join("lib.rs").is_file() => {}
                     "lib" | "main" if prefix.is_empty() => {
                         out.insert(String::new(), p);
                     }
@@ -351,7 +354,18 @@ fn no_file_of_a_crate_imports_another_file_of_the_same_crate_in_a_circle() {
         let graph = module_graph(&c.join("src"));
         modules_seen += graph.len();
         for set in cycles(&graph) {
-            found.push(format!("{}: {}", c.display(), set.join(" <-> ")));
+            let uses: Vec<String> = set
+                .iter()
+                .map(|m| {
+                    let inside: Vec<&str> = graph[m]
+                        .iter()
+                        .filter(|t| set.contains(t))
+                        .map(String::as_str)
+                        .collect();
+                    format!("{m:?} uses {inside:?}")
+                })
+                .collect();
+            found.push(format!("{}: {}", c.display(), uses.join("; ")));
         }
     }
     assert!(modules_seen > 100, "read only {modules_seen} modules");

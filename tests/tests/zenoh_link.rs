@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 use protocol::keyexpr::TrialName;
 use protocol::message::{ControlCommand, ControlMessage, Expect, Message, Role, Sample, decode};
 use protocol::status::StationStatus;
+use protocol::supervision::Supervision;
 use protocol::zenoh_link::{ZenohConfig, ZenohLink};
 use protocol::{Frame, Link};
 use telehaptic_tests::{free_port, python_dir};
@@ -113,7 +114,7 @@ fn stations_exchange_samples_and_control_over_zenoh() {
 fn a_python_client_reads_the_json_status() {
     let trial = TrialName::new("python-status").unwrap();
     let port = free_port();
-    let mut station = ZenohLink::open(
+    let station = ZenohLink::open(
         &ZenohConfig {
             listen: vec![format!("tcp/127.0.0.1:{port}")],
             ..ZenohConfig::default()
@@ -122,6 +123,7 @@ fn a_python_client_reads_the_json_status() {
         Role::Slave,
     )
     .expect("station session");
+    let mut supervision = station.supervision();
     let mut child = Command::new("python3")
         .arg(python_dir().join("status_subscriber.py"))
         .arg(format!("tcp/127.0.0.1:{port}"))
@@ -138,7 +140,7 @@ fn a_python_client_reads_the_json_status() {
     };
     let deadline = Instant::now() + Duration::from_secs(40);
     let exit = loop {
-        assert!(station.publish_status(&status).unwrap());
+        supervision.publish_status(&status).unwrap();
         if let Some(exit) = child.try_wait().unwrap() {
             break exit;
         }

@@ -781,8 +781,7 @@ mod tests {
         let (code, _) = get_json(&app, "/nothing").await;
         assert_eq!(code, StatusCode::NOT_FOUND);
         // Every request above was counted by route and code.
-        let mut text = String::new();
-        state.http.render(&mut text);
+        let text = crate::prometheus::render(&[], Default::default(), &state.http);
         assert!(
             text.contains(
                 "telehaptic_http_requests_total{route=\"/api/stations/{id}\",code=\"400\"} 1"

@@ -10,7 +10,7 @@
 use std::fmt::Write;
 
 use crate::registry::StationView;
-use crate::state::HttpMetrics;
+use crate::state::{DURATION_BUCKETS_S, HttpMetrics};
 
 /// One metric family being written.
 struct Family<'a> {
@@ -321,11 +321,19 @@ pub fn render(
             n as f64,
         );
     }
-    http.render(&mut out);
+    let h = http.snapshot();
+    render_http(
+        &mut out,
+        &h.requests,
+        &DURATION_BUCKETS_S,
+        &h.bucket_counts,
+        h.sum_s,
+        h.total,
+    );
     out
 }
 
-/// Writes the HTTP request families (used by [`HttpMetrics::render`]).
+/// Writes the HTTP request families.
 pub(crate) fn render_http(
     out: &mut String,
     requests: &[(String, u16, u64)],

@@ -42,7 +42,7 @@ impl Readiness {
 }
 
 /// Upper bounds of the request-duration histogram (s).
-const DURATION_BUCKETS_S: [f64; 10] = [
+pub const DURATION_BUCKETS_S: [f64; 10] = [
     0.000_1, 0.000_25, 0.000_5, 0.001, 0.002_5, 0.005, 0.01, 0.025, 0.1, 1.0,
 ];
 
@@ -53,6 +53,19 @@ pub struct HttpMetrics {
     pub(crate) buckets: [AtomicU64; DURATION_BUCKETS_S.len()],
     pub(crate) sum_ns: AtomicU64,
     pub(crate) total: AtomicU64,
+}
+
+/// [`HttpMetrics`] at one instant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HttpSnapshot {
+    /// `(route, status, count)`.
+    pub requests: Vec<(String, u16, u64)>,
+    /// Requests per duration bucket (not cumulative).
+    pub bucket_counts: Vec<u64>,
+    /// Sum of the durations (s).
+    pub sum_s: f64,
+    /// Requests.
+    pub total: u64,
 }
 
 impl HttpMetrics {
@@ -71,28 +84,26 @@ impl HttpMetrics {
         self.total.fetch_add(1, Ordering::Relaxed);
     }
 
-    /// Appends the HTTP families to `out`.
-    pub fn render(&self, out: &mut String) {
-        let requests: Vec<_> = self
-            .requests
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .iter()
-            .map(|((route, status), n)| (route.clone(), *status, *n))
-            .collect();
-        let counts: Vec<u64> = self
-            .buckets
-            .iter()
-            .map(|b| b.load(Ordering::Relaxed))
-            .collect();
-        crate::prometheus::render_http(
-            out,
-            &requests,
-            &DURATION_BUCKETS_S,
-            &counts,
-            self.sum_ns.load(Ordering::Relaxed) as f64 * 1e-9,
-            self.total.load(Ordering::Relaxed),
-        );
+    /// The counters now: `(route, status, count)` per pair, the duration histogram's
+    /// bucket counts (upper bounds [`DURATION_BUCKETS_S`]), the durations' sum (s) and the
+    /// request count.
+    pub fn snapshot(&self) -> HttpSnapshot {
+        HttpSnapshot {
+            requests: self
+                .requests
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .iter()
+                .map(|((route, status), n)| (route.clone(), *status, *n))
+                .collect(),
+            bucket_counts: self
+                .buckets
+                .iter()
+                .map(|b| b.load(Ordering::Relaxed))
+                .collect(),
+            sum_s: self.sum_ns.load(Ordering::Relaxed) as f64 * 1e-9,
+            total: self.total.load(Ordering::Relaxed),
+        }
     }
 }
 
