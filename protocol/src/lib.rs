@@ -4,7 +4,7 @@
 //! and the status service use:
 //!
 //! - [`message`]: the messages and their one codec (header, postcard body, typed rejection of
-//!   anything malformed);
+//!   anything malformed), and [`batch`], the container that carries several frames at once;
 //! - [`keyexpr`]: `telehaptic/<trial>/<role>/<stream>` key expressions;
 //! - [`clock`]: monotonic and hand-driven clocks;
 //! - [`link`]: the `Link` trait, and [`memory`] its in-memory pair;
@@ -22,6 +22,7 @@
 //! Nothing here allocates per message on the sample path: frames are fixed-capacity buffers and
 //! N-DoF vectors are inline arrays.
 
+pub mod batch;
 pub mod clock;
 pub mod deadband;
 pub mod impair;
@@ -41,10 +42,10 @@ pub mod timing;
 #[cfg(feature = "zenoh")]
 pub mod zenoh_link;
 
-pub use link::{
-    BATCH_MAGIC, Frame, FrameReceiver, Link, LinkError, MAX_BATCH_BYTES, MAX_BATCH_FRAMES,
-    batch_frames, encode_batch,
+pub use batch::{
+    BATCH_MAGIC, BatchError, MAX_BATCH_BYTES, MAX_BATCH_FRAMES, batch_frames, encode_batch,
 };
+pub use link::{Frame, FrameReceiver, Link, LinkError};
 pub use message::{
     Axes, ControlCommand, ControlMessage, DecodeError, EncodeError, Expect, Header, Heartbeat,
     Hello, MAX_DOF, MAX_FRAME_BYTES, Message, MessageKind, PROTOCOL_VERSION, RejectReason, Role,

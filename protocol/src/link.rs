@@ -9,6 +9,7 @@ use std::time::Duration;
 
 use thiserror::Error;
 
+use crate::batch::{BatchError, batch_frames};
 use crate::message::{EncodeError, MAX_FRAME_BYTES, Message, encode};
 
 /// One encoded frame, stored inline.
@@ -67,6 +68,12 @@ impl Frame {
     }
 }
 
+impl AsRef<[u8]> for Frame {
+    fn as_ref(&self) -> &[u8] {
+        self.as_slice()
+    }
+}
+
 impl std::fmt::Debug for Frame {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "Frame({} bytes)", self.len)
@@ -91,81 +98,9 @@ pub enum LinkError {
     /// A transport error.
     #[error("transport error: {0}")]
     Transport(&'static str),
-    /// A sample batch that is not one ([`batch_frames`]).
-    #[error("malformed sample batch: {0}")]
-    MalformedBatch(&'static str),
-}
-
-/// The most sample frames one batch carries: 3.2 ms of a 10 kHz loop.
-pub const MAX_BATCH_FRAMES: usize = 32;
-/// A batch's first bytes (a frame's are `TH`, so neither can be taken for the other).
-pub const BATCH_MAGIC: [u8; 2] = *b"TB";
-/// The largest batch (bytes): magic, count, and each frame with its 2-byte length.
-pub const MAX_BATCH_BYTES: usize = BATCH_MAGIC.len() + 1 + MAX_BATCH_FRAMES * (2 + MAX_FRAME_BYTES);
-
-/// Encodes `frames` as one sample batch into `out` (cleared first): `TB`, a count byte
-/// (1–[`MAX_BATCH_FRAMES`]), then each frame as a little-endian `u16` length and its bytes.
-/// A transport that pays per message (Zenoh: routing, a queue hand-off and a syscall each)
-/// sends one batch per millisecond instead of ten frames (`station-runtime`'s link thread).
-///
-/// # Errors
-/// [`LinkError::MalformedBatch`] for no frames or more than [`MAX_BATCH_FRAMES`].
-pub fn encode_batch(frames: &[Frame], out: &mut Vec<u8>) -> Result<(), LinkError> {
-    if frames.is_empty() || frames.len() > MAX_BATCH_FRAMES {
-        return Err(LinkError::MalformedBatch("1 to 32 frames per batch"));
-    }
-    out.clear();
-    out.extend_from_slice(&BATCH_MAGIC);
-    out.push(frames.len() as u8);
-    for f in frames {
-        out.extend_from_slice(&f.len.to_le_bytes());
-        out.extend_from_slice(f.as_slice());
-    }
-    Ok(())
-}
-
-/// The frames of a sample batch, each at most [`MAX_FRAME_BYTES`], after checking the whole
-/// batch: hostile input is refused as a whole (typed error, never a panic), never half
-/// delivered.
-///
-/// # Errors
-/// [`LinkError::MalformedBatch`] naming what is wrong.
-pub fn batch_frames(bytes: &[u8]) -> Result<impl Iterator<Item = &[u8]>, LinkError> {
-    let bad = LinkError::MalformedBatch;
-    if bytes.len() > MAX_BATCH_BYTES {
-        return Err(bad("larger than a batch can be"));
-    }
-    let Some(([m0, m1, count], mut rest)) = bytes.split_first_chunk::<3>() else {
-        return Err(bad("shorter than its header"));
-    };
-    if [*m0, *m1] != BATCH_MAGIC {
-        return Err(bad("not a batch (magic)"));
-    }
-    let count = usize::from(*count);
-    if count == 0 || count > MAX_BATCH_FRAMES {
-        return Err(bad("frame count out of range"));
-    }
-    let body = rest;
-    for _ in 0..count {
-        let Some((len, after)) = rest.split_first_chunk::<2>() else {
-            return Err(bad("truncated length"));
-        };
-        let len = usize::from(u16::from_le_bytes(*len));
-        if len == 0 || len > MAX_FRAME_BYTES || len > after.len() {
-            return Err(bad("frame length out of range"));
-        }
-        rest = &after[len..];
-    }
-    if !rest.is_empty() {
-        return Err(bad("trailing bytes"));
-    }
-    let mut rest = body;
-    Ok((0..count).map(move |_| {
-        let len = usize::from(u16::from_le_bytes([rest[0], rest[1]]));
-        let frame = &rest[2..2 + len];
-        rest = &rest[2 + len..];
-        frame
-    }))
+    /// A sample batch that is not one ([`crate::batch::batch_frames`]).
+    #[error(transparent)]
+    MalformedBatch(#[from] BatchError),
 }
 
 /// A bidirectional link to the peer station.
@@ -181,7 +116,8 @@ pub trait Link {
     fn send_sample(&mut self, frame: &Frame) -> Result<(), LinkError>;
 
     /// Sends several sample frames at once, oldest first. The default sends each; a
-    /// transport that pays per message sends them as one batch ([`encode_batch`]).
+    /// transport that pays per message sends them as one batch
+    /// ([`crate::batch::encode_batch`]).
     ///
     /// # Errors
     /// As [`Link::send_sample`].
@@ -388,20 +324,10 @@ mod tests {
     }
 
     #[test]
-    fn a_batch_carries_its_frames_in_order_and_a_queue_takes_each() {
+    fn a_queue_takes_each_frame_of_a_batch_and_refuses_what_is_not_one() {
         let mut buf = Vec::new();
-        for n in [1, 10, MAX_BATCH_FRAMES] {
-            let sent = frames(n);
-            encode_batch(&sent, &mut buf).unwrap();
-            assert!(buf.len() <= MAX_BATCH_BYTES);
-            let got: Vec<&[u8]> = batch_frames(&buf).unwrap().collect();
-            assert_eq!(got.len(), n);
-            for (g, s) in got.iter().zip(&sent) {
-                assert_eq!(*g, s.as_slice());
-            }
-        }
         let q = FrameQueue::new(64);
-        encode_batch(&frames(3), &mut buf).unwrap();
+        crate::batch::encode_batch(&frames(3), &mut buf).unwrap();
         q.deliver_batch(&buf);
         q.deliver_batch(b"TH\x03\x01");
         assert_eq!(
@@ -409,50 +335,6 @@ mod tests {
             frames(1)[0].as_slice()
         );
         assert_eq!((q.pop().unwrap().unwrap().len(), q.refused()), (16, 1));
-    }
-
-    #[test]
-    fn malformed_batches_are_refused_whole() {
-        let mut buf = Vec::new();
-        assert!(encode_batch(&[], &mut buf).is_err());
-        assert!(encode_batch(&frames(MAX_BATCH_FRAMES + 1), &mut buf).is_err());
-        encode_batch(&frames(2), &mut buf).unwrap();
-        let cases: [(&str, Vec<u8>); 7] = [
-            ("empty", vec![]),
-            (
-                "a frame, not a batch",
-                [b"TH".as_slice(), &buf[2..]].concat(),
-            ),
-            ("zero frames", vec![b'T', b'B', 0]),
-            ("33 frames", [b"TB".as_slice(), &[33], &buf[3..]].concat()),
-            ("truncated", buf[..buf.len() - 1].to_vec()),
-            ("trailing", [buf.as_slice(), &[0]].concat()),
-            ("oversized length", vec![b'T', b'B', 1, 0xFF, 0xFF, 1]),
-        ];
-        for (what, bytes) in cases {
-            assert!(
-                matches!(batch_frames(&bytes), Err(LinkError::MalformedBatch(_))),
-                "{what}"
-            );
-        }
-    }
-
-    proptest! {
-        /// Hostile bytes never panic the batch parser, and what it accepts are frames.
-        #[test]
-        fn any_bytes_parse_or_are_refused(bytes in proptest::collection::vec(any::<u8>(), 0..2048),
-                                          as_batch in any::<bool>()) {
-            let mut bytes = bytes;
-            if as_batch && bytes.len() >= 3 {
-                bytes[..2].copy_from_slice(&BATCH_MAGIC);
-                bytes[2] = bytes[2] % 4 + 1;
-            }
-            if let Ok(frames) = batch_frames(&bytes) {
-                for f in frames {
-                    prop_assert!(!f.is_empty() && f.len() <= MAX_FRAME_BYTES);
-                }
-            }
-        }
     }
 
     #[test]

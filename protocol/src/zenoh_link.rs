@@ -44,11 +44,9 @@ use serde::{Deserialize, Serialize};
 use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 
+use crate::batch::{MAX_BATCH_BYTES, MAX_BATCH_FRAMES, encode_batch};
 use crate::keyexpr::{PREFIX, StationKey, Stream, TrialName};
-use crate::link::{
-    Frame, FrameQueue, FrameReceiver, Link, LinkError, MAX_BATCH_BYTES, MAX_BATCH_FRAMES,
-    encode_batch,
-};
+use crate::link::{Frame, FrameQueue, FrameReceiver, Link, LinkError};
 use crate::message::Role;
 use crate::status::StationStatus;
 use crate::supervision::Supervision;
