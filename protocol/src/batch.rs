@@ -189,7 +189,7 @@ mod tests {
                 // target `batch` checks the same).
                 let mut again = Vec::new();
                 encode_batch(&frames, &mut again).unwrap();
-                prop_assert_eq!(again, bytes);
+                prop_assert_eq!(&again, &bytes);
             }
         }
     }

@@ -314,7 +314,6 @@ impl FrameReceiver {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use proptest::prelude::*;
     use std::time::Instant;
 
     fn frames(n: usize) -> Vec<Frame> {

@@ -220,7 +220,56 @@ pub struct PeriodClock {
     pub lateness_ns: u64,
 }
 
-pub(crate) fn monotonic_ns() -> u64 {
+/// Where the control loop's time comes from: `CLOCK_MONOTONIC` in production
+/// ([`MonotonicLoopClock`]), a hand-driven clock in tests ([`ManualLoopClock`]), so the loop's
+/// deadline and accounting logic runs the same either way.
+pub trait LoopClock {
+    /// Now (ns on a monotonic time line).
+    fn now_ns(&self) -> u64;
+    /// Returns no earlier than `deadline_ns`, waiting with `strategy`.
+    fn wait_until_ns(&self, strategy: WaitStrategy, deadline_ns: u64);
+}
+
+/// `CLOCK_MONOTONIC`, comparable across processes on a host; waits with `clock_nanosleep` on
+/// absolute deadlines and/or a spin.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct MonotonicLoopClock;
+
+impl LoopClock for MonotonicLoopClock {
+    fn now_ns(&self) -> u64 {
+        monotonic_ns()
+    }
+
+    fn wait_until_ns(&self, strategy: WaitStrategy, deadline_ns: u64) {
+        wait_until_ns(strategy, deadline_ns);
+    }
+}
+
+/// A clock that moves only when told: waiting jumps to the deadline, and the body can
+/// [`advance`](Self::advance_ns) it to take time. Clones share the time.
+#[derive(Debug, Clone, Default)]
+pub struct ManualLoopClock(std::sync::Arc<std::sync::atomic::AtomicU64>);
+
+impl ManualLoopClock {
+    /// Lets `ns` pass.
+    pub fn advance_ns(&self, ns: u64) {
+        self.0.fetch_add(ns, Ordering::Relaxed);
+    }
+}
+
+impl LoopClock for ManualLoopClock {
+    fn now_ns(&self) -> u64 {
+        self.0.load(Ordering::Relaxed)
+    }
+
+    fn wait_until_ns(&self, _strategy: WaitStrategy, deadline_ns: u64) {
+        self.0.fetch_max(deadline_ns, Ordering::Relaxed);
+    }
+}
+
+/// `CLOCK_MONOTONIC` now (ns).
+#[must_use]
+pub fn monotonic_ns() -> u64 {
     let t = clock_gettime(ClockId::CLOCK_MONOTONIC).unwrap_or(nix::sys::time::TimeSpec::new(0, 0));
     (t.tv_sec() as u64) * 1_000_000_000 + t.tv_nsec() as u64
 }
@@ -268,16 +317,28 @@ pub fn run_periodic(
     stop: &AtomicBool,
     periods: Option<u64>,
     timing: &mut LoopTiming,
+    body: impl FnMut(PeriodClock),
+) {
+    run_periodic_on(&MonotonicLoopClock, config, stop, periods, timing, body);
+}
+
+/// [`run_periodic`] on `clock`.
+pub fn run_periodic_on(
+    clock: &impl LoopClock,
+    config: &RealtimeConfig,
+    stop: &AtomicBool,
+    periods: Option<u64>,
+    timing: &mut LoopTiming,
     mut body: impl FnMut(PeriodClock),
 ) {
     let period_ns = (1e9 / config.rate_hz).round().max(1.0) as u64;
-    let t0 = monotonic_ns();
+    let t0 = clock.now_ns();
     let mut deadline = t0;
     let mut last_start: Option<u64> = None;
     let mut index = 0_u64;
     while !stop.load(Ordering::Relaxed) && periods.is_none_or(|n| index < n) {
-        wait_until_ns(config.wait, deadline);
-        let start = monotonic_ns();
+        clock.wait_until_ns(config.wait, deadline);
+        let start = clock.now_ns();
         let late = start.saturating_sub(deadline);
         timing.lateness.record(late);
         let measured = last_start.map_or(period_ns, |s| start - s);
@@ -292,7 +353,7 @@ pub fn run_periodic(
             monotonic_ns: start,
             lateness_ns: late,
         });
-        let end = monotonic_ns();
+        let end = clock.now_ns();
         timing.step.record(end - start);
         deadline += period_ns;
         if end > deadline {
@@ -345,24 +406,34 @@ mod tests {
 
     #[test]
     fn stop_ends_the_loop_and_a_slow_body_counts_overruns_and_misses() {
+        // On a hand-driven clock: every body takes 10 µs of a 100 µs period, the sixth takes
+        // 350 µs (three and a half periods), the eleventh sets stop.
         let config = RealtimeConfig {
             rate_hz: 10_000.0,
-            wait: WaitStrategy::Sleep,
             ..RealtimeConfig::default()
         };
+        let clock = ManualLoopClock::default();
         let stop = AtomicBool::new(false);
         let mut timing = LoopTiming::default();
-        run_periodic(&config, &stop, Some(20), &mut timing, |c| {
-            if c.index == 5 {
-                // Three and a half periods of work in one.
-                std::thread::sleep(std::time::Duration::from_micros(350));
-            }
+        let mut starts = Vec::new();
+        run_periodic_on(&clock, &config, &stop, Some(20), &mut timing, |c| {
+            starts.push((c.index, c.monotonic_ns, c.lateness_ns));
+            clock.advance_ns(if c.index == 5 { 350_000 } else { 10_000 });
             if c.index == 10 {
                 stop.store(true, Ordering::Relaxed);
             }
         });
         assert_eq!(timing.step.count(), 11, "stopped after the 11th period");
-        assert!(timing.overruns >= 1);
-        assert!(timing.missed >= 2, "missed {}", timing.missed);
+        // Period 5 ran from 500 to 850 µs: it overran the 600 µs deadline and missed the ones
+        // at 600 and 700 µs. The loop re-anchors on the last deadline it passed (800 µs), not
+        // a burst of catch-up periods: period 6 starts at once, 50 µs late, and period 7 is
+        // back on the grid at 900 µs.
+        assert_eq!((timing.overruns, timing.missed), (1, 2));
+        assert_eq!(starts[5], (5, 500_000, 0));
+        assert_eq!(starts[6], (6, 850_000, 50_000));
+        assert_eq!(starts[7], (7, 900_000, 0));
+        // The measured periods include the long one: 100 µs each, 350 µs once.
+        assert_eq!(timing.period.count(), 10);
+        assert_eq!(timing.period.max_ns(), 350_000);
     }
 }
