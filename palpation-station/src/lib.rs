@@ -25,8 +25,6 @@
 //! device's limit and writes zero current to the probe while its position is not finite.
 
 use std::path::Path;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use control_core::actuator::ActuatorParams;
@@ -42,13 +40,16 @@ use palpation::tissue::{Cohort, Specimen, TissueError};
 use plant::actuator::{SensorParams, SimulatedActuator};
 use plant::environment::{Environment, FreeSpace};
 use rand::SeedableRng;
-use recording::record::RecordingMetadata;
-use recording::record::{PALPATION_METADATA, PalpationRecord};
+use recording::record::{PALPATION_METADATA, PalpationRecord, RecordingMetadata};
 use recording::writer::{FLUSH_INTERVAL, RecordingWriter};
 use serde::{Deserialize, Serialize};
 
-use station_runtime::live::{RecordingTarget, StopRequest, TimingSummary};
-use station_runtime::rt::{LoopTiming, RealtimeConfig, prepare_current_thread, run_periodic};
+use station_runtime::live::{RecordingTarget, TimingSummary};
+
+use station_runtime::periodic::{
+    self, Flow, FlushPolicy, PeriodicTask, RecordRing, RecordSink, RunSpec, StopRequest,
+};
+use station_runtime::rt::{PeriodClock, RealtimeConfig};
 
 /// The palpation measurement device a station drives, behind a trait so a hardware driver can
 /// replace the simulation. Called once per control period from the control loop:
@@ -987,10 +988,88 @@ pub fn run_virtual(
 /// Records buffered between the control and recording threads: 1311 s at 100 Hz.
 const RECORD_RING_CAPACITY: usize = 131_072;
 
-/// Runs `trial` live on the simulated rig: the core on a real-time thread at `trial.rate_hz`
-/// (`realtime`'s rate is replaced by it), records through a lock-free ring to this thread,
-/// which writes and flushes them at least every [`FLUSH_INTERVAL`] and calls `progress` about
-/// once a second. `stop` ends the trial safely (the probe retracts home first).
+/// The palpation core as the periodic runner's task: a stop request retracts the probe home
+/// first (the core's own stop), then the core says when it is done.
+struct PalpationTask<R> {
+    core: PalpationCore<R>,
+    /// The caller's request (a signal) and the recorder's (a failed write).
+    stops: [StopRequest; 2],
+    stop_sent: bool,
+}
+
+impl<R: PalpationRig + Send + 'static> PeriodicTask for PalpationTask<R> {
+    type Record = PalpationRecord;
+
+    fn period(&mut self, c: &PeriodClock, records: &mut RecordRing<PalpationRecord>) -> Flow {
+        if !self.stop_sent && self.stops.iter().any(StopRequest::requested) {
+            self.core.request_stop();
+            self.stop_sent = true;
+        }
+        let step = self
+            .core
+            .step(c.now_s, c.measured_period_s, c.monotonic_ns, c.lateness_ns);
+        if let Some(r) = step.record {
+            records.push(r);
+        }
+        if step.finished {
+            Flow::Stop
+        } else {
+            Flow::Continue
+        }
+    }
+}
+
+/// The recorder: tallies every record, writes it, reports progress about once a second; a
+/// write that fails asks the task to stop (the probe retracts) and ends the trial with the
+/// error.
+struct PalpationSink<P> {
+    tally: Tally,
+    writer: Option<RecordingWriter>,
+    progress: P,
+    last_progress: Instant,
+    stop: StopRequest,
+    failed: Option<PalpationError>,
+}
+
+impl<P> PalpationSink<P> {
+    fn fail(&mut self, e: impl Into<PalpationError>) {
+        if self.failed.is_none() {
+            self.failed = Some(e.into());
+            self.stop.request();
+        }
+        self.writer = None;
+    }
+}
+
+impl<P: FnMut(&PalpationRecord) + Send + 'static> RecordSink<PalpationRecord> for PalpationSink<P> {
+    fn write(&mut self, r: PalpationRecord) {
+        self.tally.add(&r);
+        if let Some(w) = self.writer.as_mut()
+            && let Err(e) = w.write_palpation(&r)
+        {
+            self.fail(e);
+        }
+        if self.last_progress.elapsed() >= Duration::from_secs(1) {
+            (self.progress)(&r);
+            self.last_progress = Instant::now();
+        }
+    }
+
+    fn flush(&mut self) {
+        if let Some(w) = self.writer.as_mut()
+            && let Err(e) = w.flush()
+        {
+            self.fail(e);
+        }
+    }
+}
+
+/// Runs `trial` live on the simulated rig on the periodic runner: the core on a real-time
+/// thread at `trial.rate_hz` (`realtime`'s rate is replaced by it), its records through a
+/// lock-free ring to a recorder thread, which writes them, flushes at least every
+/// [`FLUSH_INTERVAL`] and calls `progress` about once a second. `stop` ends the trial safely
+/// (the probe retracts home first); so does a recording that fails, whose error the trial
+/// returns.
 ///
 /// # Errors
 /// A refused trial, a thread that would not start, or a recording failure.
@@ -999,91 +1078,70 @@ pub fn run_live(
     realtime: &RealtimeConfig,
     target: Option<&RecordingTarget>,
     stop: &StopRequest,
-    mut progress: impl FnMut(&PalpationRecord),
+    progress: impl FnMut(&PalpationRecord) + Send + 'static,
 ) -> Result<PalpationSummary, PalpationError> {
     let specimens = trial.specimens()?;
-    let mut core = PalpationCore::new(trial, trial.simulated_rig(&specimens)?)?;
-    let mut writer = open_writer(target, trial, &specimens)?;
-    let (mut rec_tx, mut rec_rx) = rtrb::RingBuffer::<PalpationRecord>::new(RECORD_RING_CAPACITY);
-    let done = Arc::new(AtomicBool::new(false));
-    let overflows = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let core = PalpationCore::new(trial, trial.simulated_rig(&specimens)?)?;
+    let writer = open_writer(target, trial, &specimens)?;
     let mut realtime = realtime.clone();
     realtime.rate_hz = trial.rate_hz;
-    let (done_rt, overflows_rt, stop_rt) = (done.clone(), overflows.clone(), stop.clone());
+    // The recorder's own request, so that a failing recording stops the probe as a signal
+    // does, without touching the caller's.
+    let recorder_stop = StopRequest::default();
     let wall = Instant::now();
-    let rt = std::thread::Builder::new()
-        .name("palpation-control".into())
-        .spawn(move || {
-            let outcomes = prepare_current_thread(&realtime);
-            let end = AtomicBool::new(false);
-            let mut timing = LoopTiming::default();
-            let max_periods = (MAX_TRIAL_S * realtime.rate_hz) as u64;
-            let mut periods = 0;
-            let mut stop_sent = false;
-            run_periodic(&realtime, &end, Some(max_periods), &mut timing, |c| {
-                if !stop_sent && stop_rt.requested() {
-                    core.request_stop();
-                    stop_sent = true;
-                }
-                let step = core.step(c.now_s, c.measured_period_s, c.monotonic_ns, c.lateness_ns);
-                periods += 1;
-                if let Some(r) = step.record
-                    && rec_tx.push(r).is_err()
-                {
-                    overflows_rt.fetch_add(1, Ordering::Relaxed);
-                }
-                if step.finished {
-                    end.store(true, Ordering::Relaxed);
-                }
-            });
-            done_rt.store(true, Ordering::Release);
-            (outcomes, timing, periods)
-        })
-        .map_err(|e| PalpationError::Thread(format!("starting the control thread: {e}")))?;
-    let mut tally = Tally::new(specimens.len(), trial.rate_hz);
-    let mut last_flush = Instant::now();
-    let mut last_progress = Instant::now();
-    loop {
-        let finished = done.load(Ordering::Acquire);
-        while let Ok(r) = rec_rx.pop() {
-            tally.add(&r);
-            if let Some(w) = writer.as_mut() {
-                w.write_palpation(&r)?;
-            }
-            if last_progress.elapsed() >= Duration::from_secs(1) {
-                progress(&r);
-                last_progress = Instant::now();
-            }
-        }
-        if last_flush.elapsed() >= FLUSH_INTERVAL {
-            if let Some(w) = writer.as_mut() {
-                w.flush()?;
-            }
-            last_flush = Instant::now();
-        }
-        if finished {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let (outcomes, timing, periods) = rt
-        .join()
-        .map_err(|_| PalpationError::Thread("the control thread panicked".into()))?;
-    for o in &outcomes {
+    let spec = RunSpec {
+        name: "palpation".into(),
+        max_periods: Some((MAX_TRIAL_S * realtime.rate_hz) as u64),
+        realtime,
+        ring_capacity: RECORD_RING_CAPACITY,
+        flush: FlushPolicy {
+            every: FLUSH_INTERVAL,
+        },
+        poll: Duration::from_millis(5),
+        recorder_fifo_priority: 0,
+        // The core ends the run itself once it has retracted.
+        stop: StopRequest::default(),
+    };
+    let task = PalpationTask {
+        core,
+        stops: [stop.clone(), recorder_stop.clone()],
+        stop_sent: false,
+    };
+    let sink = PalpationSink {
+        tally: Tally::new(specimens.len(), trial.rate_hz),
+        writer,
+        progress,
+        last_progress: Instant::now(),
+        stop: recorder_stop,
+        failed: None,
+    };
+    let f = periodic::run(spec, task, sink).map_err(|e| PalpationError::Thread(e.to_string()))?;
+    for o in &f.outcomes {
         if let Err(why) = &o.result {
             tracing::warn!(setting = o.setting, why = %why, "real-time setting not applied");
         }
     }
-    let lost = overflows.load(Ordering::Relaxed);
-    if lost > 0 {
-        tracing::warn!(lost, "palpation records lost: the recorder's ring was full");
+    if f.overflows > 0 {
+        tracing::warn!(
+            lost = f.overflows,
+            "palpation records lost: the recorder's ring was full"
+        );
+    }
+    let PalpationSink {
+        tally,
+        writer,
+        failed,
+        ..
+    } = f.sink;
+    if let Some(e) = failed {
+        return Err(e);
     }
     let recording = finish(writer)?;
     Ok(tally.summary(
         "live",
-        periods,
+        f.periods,
         wall.elapsed().as_secs_f64(),
         recording,
-        Some(TimingSummary::from(&timing)),
+        Some(TimingSummary::from(&f.timing)),
     ))
 }

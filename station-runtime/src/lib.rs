@@ -19,5 +19,6 @@ pub mod handshake;
 pub mod histogram;
 pub mod latch;
 pub mod live;
+pub mod periodic;
 pub mod rt;
 pub mod supervisor;

@@ -77,6 +77,7 @@ use serde::Serialize;
 use crate::core::{PeriodOutput, StationCore};
 use crate::handshake::{Handshake, HandshakeEvent, reason_name};
 use crate::histogram::DurationHistogram;
+use crate::periodic::StopRequest;
 use crate::rt::{LoopTiming, RealtimeConfig, prepare_current_thread, run_periodic};
 use crate::supervisor::{FaultReason, RecordingFailureAction, SafetyState};
 use control_core::device::Device;
@@ -138,39 +139,6 @@ pub struct LiveOptions {
     /// This site's operator key file ([`protocol::operator`]), created if missing; without
     /// one, every operator command is unsigned to this station and only e-stops are taken.
     pub operator_key: Option<PathBuf>,
-}
-
-/// A request to end a live run before its time: the control loop reads it once per period
-/// (one relaxed load) and, when set, stops at the end of that period; the recording is then
-/// finished and the summary written as for a run that ran its course. Stations set it from
-/// SIGINT/SIGTERM ([`crate::station::stop_on_signals`]).
-#[derive(Debug, Clone, Default)]
-pub struct StopRequest(Arc<AtomicBool>);
-
-impl StopRequest {
-    /// The flag, for `signal_hook::flag::register`.
-    #[must_use]
-    pub fn flag(&self) -> Arc<AtomicBool> {
-        self.0.clone()
-    }
-
-    /// Asks the run to stop.
-    pub fn request(&self) {
-        self.0.store(true, Ordering::Relaxed);
-    }
-
-    /// Whether a stop was asked for.
-    #[must_use]
-    pub fn requested(&self) -> bool {
-        self.0.load(Ordering::Relaxed)
-    }
-}
-
-/// Two requests are the same when they share their flag.
-impl PartialEq for StopRequest {
-    fn eq(&self, other: &Self) -> bool {
-        Arc::ptr_eq(&self.0, &other.0)
-    }
 }
 
 /// Lateness and step-time figures (µs) of the control loop.

@@ -29,8 +29,9 @@ use sim::scenario::Scenario;
 use sim::simulated_cores;
 use station_runtime::handshake::params_digest;
 use station_runtime::live::{
-    LiveOptions, LiveSummary, RecordingTarget, StopRequest, role_name, run_live, wire_role,
+    LiveOptions, LiveSummary, RecordingTarget, role_name, run_live, wire_role,
 };
+use station_runtime::periodic::StopRequest;
 use station_runtime::rt::RealtimeConfig;
 
 pub use protocol::zenoh_link::{DEFAULT_MASTER_ENDPOINT, DEFAULT_SLAVE_ENDPOINT};
