@@ -1008,8 +1008,9 @@ impl<R: PalpationRig + Send + 'static> PeriodicTask for PalpationTask<R> {
         let step = self
             .core
             .step(c.now_s, c.measured_period_s, c.monotonic_ns, c.lateness_ns);
+        // A full ring is counted by the runner and reported after the trial.
         if let Some(r) = step.record {
-            records.push(r);
+            let _ = records.push(r);
         }
         if step.finished {
             Flow::Stop

@@ -77,8 +77,10 @@ use serde::Serialize;
 use crate::core::{PeriodOutput, StationCore};
 use crate::handshake::{Handshake, HandshakeEvent, reason_name};
 use crate::histogram::DurationHistogram;
-use crate::periodic::StopRequest;
-use crate::rt::{LoopTiming, RealtimeConfig, prepare_current_thread, run_periodic};
+use crate::periodic::{
+    self, Flow, FlushPolicy, PeriodicTask, RecordRing, RecordSink, RunSpec, StopRequest,
+};
+use crate::rt::{LoopTiming, PeriodClock, RealtimeConfig};
 use crate::supervisor::{FaultReason, RecordingFailureAction, SafetyState};
 use control_core::device::Device;
 
@@ -288,7 +290,6 @@ struct Shared {
     e_stop: AtomicBool,
     acknowledge: AtomicBool,
     stop_link: AtomicBool,
-    rt_done: AtomicBool,
 }
 
 fn reject_code(r: RejectReason) -> u8 {
@@ -1008,52 +1009,130 @@ impl Monitor {
     }
 }
 
-/// The monitor thread's loop: drain records until the control thread is done. A recording
-/// that fails raises `recorder_failed` for the control thread and the loop goes on.
-fn monitor_loop(
-    mut monitor: Monitor,
-    mut records: rtrb::Consumer<PeriodRecord>,
-    commands: &mpsc::Receiver<CommandEvent>,
-    status_tx: &mpsc::SyncSender<StationStatus>,
-    shared: &Shared,
-) -> Monitor {
-    let (mut last_flush, mut last_status) = (Instant::now(), Instant::now());
-    loop {
-        let done = shared.rt_done.load(Ordering::Acquire);
-        while let Ok(r) = records.pop() {
-            monitor.record(&r);
+/// The station's period as the periodic runner's task: commands and session changes from the
+/// link and monitor threads (atomics), the newest samples from the link's ring, the core, the
+/// outgoing sample to the link's ring and the period's record to the monitor.
+struct TeleopTask<D> {
+    core: StationCore<D>,
+    out_tx: rtrb::Producer<Sample>,
+    in_rx: rtrb::Consumer<Sample>,
+    shared: Arc<Shared>,
+    per_packet: usize,
+    session: u32,
+    last: (SafetyState, Option<FaultReason>),
+    auto_start: bool,
+    recording_failed_at: Option<f64>,
+    end_on_recording_failure: bool,
+}
+
+impl<D: Device + Send + 'static> PeriodicTask for TeleopTask<D> {
+    type Record = PeriodRecord;
+
+    fn period(&mut self, c: &PeriodClock, records: &mut RecordRing<PeriodRecord>) -> Flow {
+        let mut flow = Flow::Continue;
+        if self.shared.refused.load(Ordering::Acquire) != 0 {
+            flow = Flow::Stop;
         }
-        while let Ok(c) = commands.try_recv() {
-            if let Some(w) = monitor.writer.as_mut()
+        let now_session = self.shared.session.load(Ordering::Acquire);
+        if now_session != self.session {
+            self.session = now_session;
+            while self.in_rx.pop().is_ok() {}
+            self.core.begin_session();
+            if std::mem::take(&mut self.auto_start) {
+                self.core.supervisor().start();
+            }
+        }
+        // A packet's samples one a period (`samples_to_play`); none is skipped: a
+        // `cdob` slave's playout needs each reference.
+        for _ in 0..samples_to_play(self.in_rx.slots(), self.per_packet) {
+            if let Ok(s) = self.in_rx.pop() {
+                self.core.receive(c.now_s, &s);
+            }
+        }
+        if self.shared.acknowledge.swap(false, Ordering::AcqRel) {
+            self.core.supervisor().acknowledge(c.now_s);
+            self.auto_start = false;
+        }
+        if self.shared.start.swap(false, Ordering::AcqRel) {
+            self.core.supervisor().start();
+        }
+        match self.shared.peer_fault.swap(0, Ordering::AcqRel) {
+            0 => {}
+            code => self.core.peer_reported_fault(code == 2),
+        }
+        if self.shared.recorder_failed.load(Ordering::Acquire) {
+            self.core.set_recording_failed(true);
+            let since = *self.recording_failed_at.get_or_insert(c.now_s);
+            // Hold long enough for the status and the peer to show it, then end.
+            if self.end_on_recording_failure && c.now_s - since >= RECORDING_FAILURE_HOLD_S {
+                flow = Flow::Stop;
+            }
+        }
+        let e_stop = self.shared.e_stop.load(Ordering::Acquire);
+        let out = self.core.step(c.now_s, None, e_stop);
+        if self.out_tx.push(out.sample).is_err() {
+            self.shared.ring_drops.fetch_add(1, Ordering::Relaxed);
+        }
+        let reason = self.core.supervisor().reason();
+        let latched = (out.state == SafetyState::Faulted)
+            .then_some(reason)
+            .flatten();
+        self.shared
+            .latched
+            .store(latch_code(latched), Ordering::Release);
+        self.last = (out.state, reason);
+        let truth = self.core.device().simulated_truth();
+        if !records.push(period_record(c, &out, reason, truth)) {
+            self.shared.record_overflows.fetch_add(1, Ordering::Relaxed);
+        }
+        flow
+    }
+}
+
+/// The monitor as the periodic runner's sink: every period's record written, the commands
+/// logged, the status published every [`STATUS_INTERVAL`]; a recording that fails raises
+/// `recorder_failed` for the control thread and the monitor goes on.
+struct MonitorSink {
+    monitor: Monitor,
+    commands: mpsc::Receiver<CommandEvent>,
+    status_tx: mpsc::SyncSender<StationStatus>,
+    shared: Arc<Shared>,
+    last_status: Instant,
+}
+
+impl RecordSink<PeriodRecord> for MonitorSink {
+    fn write(&mut self, r: PeriodRecord) {
+        self.monitor.record(&r);
+    }
+
+    fn flush(&mut self) {
+        if let Some(w) = self.monitor.writer.as_mut()
+            && let Err(e) = w.flush()
+        {
+            self.monitor.recording_failed(&e);
+        }
+    }
+
+    fn idle(&mut self, backlog: usize) {
+        while let Ok(c) = self.commands.try_recv() {
+            if let Some(w) = self.monitor.writer.as_mut()
                 && let Err(e) = w.write_command(&c)
             {
-                monitor.recording_failed(&e);
+                self.monitor.recording_failed(&e);
             }
         }
-        if last_flush.elapsed() >= FLUSH_INTERVAL / 2 {
-            if let Some(w) = monitor.writer.as_mut()
-                && let Err(e) = w.flush()
-            {
-                monitor.recording_failed(&e);
-            }
-            last_flush = Instant::now();
+        if self.monitor.failed.is_some() {
+            self.shared.recorder_failed.store(true, Ordering::Release);
         }
-        if monitor.failed.is_some() {
-            shared.recorder_failed.store(true, Ordering::Release);
-        }
-        if last_status.elapsed() >= STATUS_INTERVAL {
-            let sessions = shared.session.load(Ordering::Relaxed);
-            monitor.record_link(shared);
-            if let Some(s) = monitor.status(shared, sessions, records.slots() as u64) {
+        if self.last_status.elapsed() >= STATUS_INTERVAL {
+            let sessions = self.shared.session.load(Ordering::Relaxed);
+            self.monitor.record_link(&self.shared);
+            if let Some(s) = self.monitor.status(&self.shared, sessions, backlog as u64) {
                 // A full channel means the link thread is behind: skip, the next one follows.
-                let _ = status_tx.try_send(s);
+                let _ = self.status_tx.try_send(s);
             }
-            last_status = Instant::now();
+            self.last_status = Instant::now();
         }
-        if done && records.is_empty() {
-            return monitor;
-        }
-        std::thread::sleep(Duration::from_millis(2));
     }
 }
 
@@ -1076,8 +1155,7 @@ where
     F: FnOnce() -> Result<(L, S), String> + Send + 'static,
 {
     let (out_tx, out_rx) = rtrb::RingBuffer::<Sample>::new(RING_CAPACITY);
-    let (in_tx, mut in_rx) = rtrb::RingBuffer::<Sample>::new(RING_CAPACITY);
-    let (rec_tx, rec_rx) = rtrb::RingBuffer::<PeriodRecord>::new(RECORD_RING_CAPACITY);
+    let (in_tx, in_rx) = rtrb::RingBuffer::<Sample>::new(RING_CAPACITY);
     let (status_tx, status_rx) = mpsc::sync_channel::<StationStatus>(4);
     let shared = Arc::new(Shared::default());
     let impairment = options.impairment.clone();
@@ -1202,112 +1280,46 @@ where
         trace: Vec::with_capacity(MAX_TRACE_POINTS),
         failed: None,
     };
-    let monitor_fifo = options.realtime.monitor_fifo_priority;
-    let monitor_thread = {
-        let shared = shared.clone();
-        std::thread::Builder::new()
-            .name(format!("{}-monitor", role_name(role)))
-            .spawn(move || {
-                if monitor_fifo > 0
-                    && let Err(why) = crate::rt::set_current_thread_fifo(monitor_fifo)
-                {
-                    tracing::warn!(station = role_name(role), why = %why,
-                        "monitor thread: real-time setting not applied");
-                }
-                monitor_loop(monitor, rec_rx, &commands_rx, &status_tx, &shared)
-            })
-            .map_err(|e| LiveError::Thread(format!("starting the monitor thread: {e}")))?
+    let sink = MonitorSink {
+        monitor,
+        commands: commands_rx,
+        status_tx,
+        shared: shared.clone(),
+        last_status: Instant::now(),
     };
-
-    let realtime = options.realtime.clone();
-    let seconds = options.seconds;
-    let per_packet = options.samples_per_packet;
-    let stop_request = options.stop.clone();
-    let shared_rt = shared.clone();
-    let rt_thread = std::thread::Builder::new()
-        .name(format!("{}-control", role_name(role)))
-        .spawn(move || {
-            let shared = shared_rt;
-            let outcomes = prepare_current_thread(&realtime);
-            let stop = AtomicBool::new(false);
-            let mut timing = LoopTiming::default();
-            let periods = (seconds * realtime.rate_hz).round() as u64;
-            let (mut out_tx, mut rec_tx) = (out_tx, rec_tx);
-            let mut session = 0;
-            let mut last = (SafetyState::Idle, None);
-            // The first pairing engages by itself, unless the station came up with a latch;
-            // after that only the operator's start does (module docs, "Safety authority").
-            let mut auto_start = core.supervisor().state() != SafetyState::Faulted;
-            let mut recording_failed_at: Option<f64> = None;
-            let end_on_recording_failure = core.supervisor().limits().on_recording_failure
-                == RecordingFailureAction::HoldAndEnd;
-            run_periodic(&realtime, &stop, Some(periods), &mut timing, |c| {
-                if shared.refused.load(Ordering::Acquire) != 0 || stop_request.requested() {
-                    stop.store(true, Ordering::Relaxed);
-                }
-                let now_session = shared.session.load(Ordering::Acquire);
-                if now_session != session {
-                    session = now_session;
-                    while in_rx.pop().is_ok() {}
-                    core.begin_session();
-                    if std::mem::take(&mut auto_start) {
-                        core.supervisor().start();
-                    }
-                }
-                // A packet's samples one a period (`samples_to_play`); none is skipped: a
-                // `cdob` slave's playout needs each reference.
-                for _ in 0..samples_to_play(in_rx.slots(), per_packet) {
-                    if let Ok(s) = in_rx.pop() {
-                        core.receive(c.now_s, &s);
-                    }
-                }
-                if shared.acknowledge.swap(false, Ordering::AcqRel) {
-                    core.supervisor().acknowledge(c.now_s);
-                    auto_start = false;
-                }
-                if shared.start.swap(false, Ordering::AcqRel) {
-                    core.supervisor().start();
-                }
-                match shared.peer_fault.swap(0, Ordering::AcqRel) {
-                    0 => {}
-                    code => core.peer_reported_fault(code == 2),
-                }
-                if shared.recorder_failed.load(Ordering::Acquire) {
-                    core.set_recording_failed(true);
-                    let since = *recording_failed_at.get_or_insert(c.now_s);
-                    // Hold long enough for the status and the peer to show it, then end.
-                    if end_on_recording_failure && c.now_s - since >= RECORDING_FAILURE_HOLD_S {
-                        stop.store(true, Ordering::Relaxed);
-                    }
-                }
-                let e_stop = shared.e_stop.load(Ordering::Acquire);
-                let out = core.step(c.now_s, None, e_stop);
-                if out_tx.push(out.sample).is_err() {
-                    shared.ring_drops.fetch_add(1, Ordering::Relaxed);
-                }
-                let reason = core.supervisor().reason();
-                let latched = (out.state == SafetyState::Faulted)
-                    .then_some(reason)
-                    .flatten();
-                shared.latched.store(latch_code(latched), Ordering::Release);
-                last = (out.state, reason);
-                let truth = core.device().simulated_truth();
-                if rec_tx.push(period_record(&c, &out, reason, truth)).is_err() {
-                    shared.record_overflows.fetch_add(1, Ordering::Relaxed);
-                }
-            });
-            shared.rt_done.store(true, Ordering::Release);
-            (outcomes, timing, last)
-        })
-        .map_err(|e| LiveError::Thread(format!("starting the control thread: {e}")))?;
-    let rt = rt_thread.join();
-    shared.rt_done.store(true, Ordering::Release);
-    let monitor = monitor_thread.join();
+    let task = TeleopTask {
+        end_on_recording_failure: core.supervisor().limits().on_recording_failure
+            == RecordingFailureAction::HoldAndEnd,
+        // The first pairing engages by itself, unless the station came up with a latch;
+        // after that only the operator's start does (module docs, "Safety authority").
+        auto_start: core.supervisor().state() != SafetyState::Faulted,
+        core,
+        out_tx,
+        in_rx,
+        shared: shared.clone(),
+        per_packet: options.samples_per_packet,
+        session: 0,
+        last: (SafetyState::Idle, None),
+        recording_failed_at: None,
+    };
+    let spec = RunSpec {
+        name: role_name(role).into(),
+        realtime: options.realtime.clone(),
+        max_periods: Some((options.seconds * options.realtime.rate_hz).round() as u64),
+        ring_capacity: RECORD_RING_CAPACITY,
+        flush: FlushPolicy {
+            every: FLUSH_INTERVAL / 2,
+        },
+        poll: Duration::from_millis(2),
+        recorder_fifo_priority: options.realtime.monitor_fifo_priority,
+        stop: options.stop.clone(),
+    };
+    let run = periodic::run(spec, task, sink);
     shared.stop_link.store(true, Ordering::Relaxed);
     let link = link_thread.join();
-    let (outcomes, timing, last) =
-        rt.map_err(|_| LiveError::Thread("the control thread panicked".into()))?;
-    let monitor = monitor.map_err(|_| LiveError::Thread("the monitor thread panicked".into()))?;
+    let run = run.map_err(|e| LiveError::Thread(e.to_string()))?;
+    let (outcomes, timing, last) = (run.outcomes, run.timing, run.task.last);
+    let monitor = run.sink.monitor;
     link.map_err(|_| LiveError::Thread("the link thread panicked".into()))?;
     for o in &outcomes {
         if let Err(why) = &o.result {

@@ -1,6 +1,6 @@
 //! One periodic runner for every station: a [`PeriodicTask`] on the real-time thread, its
 //! records through a lock-free ring to a [`RecordSink`] on a recorder thread, flushed by a
-//! [`FlushPolicy`]. The runner owns both threads; the tele-operation station
+//! [`FlushPolicy`]. The runner owns both threads (`<name>-control` and `<name>-monitor`); the tele-operation station
 //! ([`crate::live`]) and the palpation station run on it.
 //!
 //! The task runs in the control period and must not allocate, lock or block: it pushes records
@@ -39,11 +39,13 @@ pub struct RecordRing<R> {
 }
 
 impl<R> RecordRing<R> {
-    /// Hands `record` to the sink; a full ring drops it and counts it.
-    pub fn push(&mut self, record: R) {
-        if self.tx.push(record).is_err() {
+    /// Hands `record` to the sink; a full ring drops it, counts it and says so (`false`).
+    pub fn push(&mut self, record: R) -> bool {
+        let taken = self.tx.push(record).is_ok();
+        if !taken {
             self.overflows += 1;
         }
+        taken
     }
 
     /// Records dropped so far because the ring was full.
@@ -76,7 +78,7 @@ pub struct FlushPolicy {
 /// How a run is set up.
 #[derive(Debug, Clone)]
 pub struct RunSpec {
-    /// Threads are named `<name>-control` and `<name>-recorder`.
+    /// Threads are named `<name>-control` and `<name>-monitor`.
     pub name: String,
     /// The control thread's rate and real-time settings.
     pub realtime: RealtimeConfig,
@@ -140,7 +142,7 @@ where
         let (flush, poll, fifo) = (spec.flush, spec.poll, spec.recorder_fifo_priority);
         let name = spec.name.clone();
         std::thread::Builder::new()
-            .name(format!("{}-recorder", spec.name))
+            .name(format!("{}-monitor", spec.name))
             .spawn(move || {
                 if fifo > 0
                     && let Err(why) = crate::rt::set_current_thread_fifo(fifo)
@@ -259,7 +261,7 @@ mod tests {
     impl PeriodicTask for Counter {
         type Record = u64;
         fn period(&mut self, clock: &PeriodClock, records: &mut RecordRing<u64>) -> Flow {
-            records.push(clock.index);
+            assert!(records.push(clock.index), "the ring has room");
             if clock.index + 1 == self.until {
                 Flow::Stop
             } else {
