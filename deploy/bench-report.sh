@@ -41,7 +41,7 @@ run impair_hold cargo bench --workspace --bench impair_hold
 run relay_delay cargo bench --workspace --bench relay_delay
 run recorder_throughput cargo bench --workspace --bench recorder_throughput
 run loop_timing cargo bench --workspace --bench loop_timing -- --seconds "$([ $quick = 1 ] && echo 2 || echo 10)"
-cargo build --release --quiet -p evaluation --bin telehaptic-sim
+cargo build --release --quiet -p sim-cli --bin telehaptic-sim
 run eval_small ./target/release/telehaptic-sim eval --matrix deploy/scenarios/matrix-small.toml --out "$log/eval-small"
 if command -v wrk >/dev/null; then
   run web_load bash deploy/web-load-bench.sh "$([ $quick = 1 ] && echo 5 || echo 30)"

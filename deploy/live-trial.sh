@@ -27,7 +27,7 @@ case " ${options[*]-} " in
   *) options+=(--compensation cdob) ;;
 esac
 echo "building the stations and telehaptic-sim (release) ..." >&2
-cargo build --release --quiet -p slave-station -p master-station -p evaluation --bin telehaptic-sim \
+cargo build --release --quiet -p station -p sim-cli --bin telehaptic-sim \
   --bin slave-station --bin master-station
 slave_out=$(mktemp)
 cleanup() { [ -n "${slave_pid:-}" ] && kill "$slave_pid" 2>/dev/null || true; rm -f "$slave_out"; }

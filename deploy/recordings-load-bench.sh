@@ -26,7 +26,7 @@ limits="${2:-default}"
 command -v wrk >/dev/null || { echo "wrk is not installed (apt-get install wrk)" >&2; exit 1; }
 python3 -c 'import mcap' 2>/dev/null || { echo "python3 -m pip install mcap" >&2; exit 1; }
 echo "building the stations and web-status (release) ..." >&2
-cargo build --release --quiet -p slave-station -p master-station -p web-status \
+cargo build --release --quiet -p station -p web-status \
   --bin slave-station --bin master-station --bin web-status
 bin=target/release
 work=$(mktemp -d)

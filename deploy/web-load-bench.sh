@@ -15,7 +15,7 @@ cd "$(dirname "$0")/.."
 load_s="${1:-30}"
 command -v wrk >/dev/null || { echo "wrk is not installed (apt-get install wrk)" >&2; exit 1; }
 echo "building the stations and web-status (release) ..." >&2
-cargo build --release --quiet -p slave-station -p master-station -p web-status \
+cargo build --release --quiet -p station -p web-status \
   --bin slave-station --bin master-station --bin web-status
 bin=target/release
 work=$(mktemp -d)

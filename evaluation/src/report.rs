@@ -226,7 +226,7 @@ pub fn write_report(
         md,
         "`{command}`: {} cells ({} tasks × {} profiles × {} methods × {} seeds), {} s of \
          virtual time each, metrics after {} s; {:.0} s of wall time. Every cell is a \
-         virtual-time trial of the stations' own cores (`station_runtime::sim`); the per-cell \
+         virtual-time trial of the stations' own cores (`sim::trial`); the per-cell \
          figures are in `cells.csv`.\n",
         results.len(),
         matrix.tasks.len(),

@@ -250,6 +250,12 @@ pub enum SimError {
     /// The deadband was refused.
     #[error("deadband: {0}")]
     Deadband(#[from] DeadbandError),
+    /// A replayed schedule without periods, or with times not finite, non-negative and
+    /// ascending.
+    #[error(
+        "a replayed schedule needs finite, non-negative, ascending period starts for each station"
+    )]
+    Schedule,
     /// A duration that cannot be run.
     #[error("`{field}` must be positive and finite, got {value}")]
     Duration {
@@ -332,11 +338,74 @@ fn empty_message() -> Message {
     })
 }
 
-/// Runs `trial`.
+/// When each station's periods start in a trial.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Schedule {
+    /// Both stations every nominal period from 0 for `trial.seconds`: the virtual-time trial.
+    Nominal,
+    /// Each station's periods at the times a live run measured them (s, on one time line from
+    /// 0; ascending): the live loops' late, long and missed periods replayed, so a live trial's
+    /// twin runs on the periods the machine gave it, not on ideal ones.
+    Replayed {
+        /// The master's period start times.
+        master_s: Vec<f64>,
+        /// The slave's.
+        slave_s: Vec<f64>,
+    },
+}
+
+/// Which station's period starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Ticks {
+    Master,
+    Slave,
+}
+
+impl Schedule {
+    /// Every period start, in time order; at the same instant the master's first.
+    fn events(&self, nominal_steps: usize, dt: f64) -> Box<dyn Iterator<Item = (f64, Ticks)> + '_> {
+        match self {
+            Schedule::Nominal => Box::new((0..nominal_steps).flat_map(move |k| {
+                let t = k as f64 * dt;
+                [(t, Ticks::Master), (t, Ticks::Slave)]
+            })),
+            Schedule::Replayed { master_s, slave_s } => {
+                let (mut m, mut s) = (master_s.iter().peekable(), slave_s.iter().peekable());
+                Box::new(std::iter::from_fn(move || match (m.peek(), s.peek()) {
+                    (Some(&&a), Some(&&b)) if a <= b => m.next().map(|&t| (t, Ticks::Master)),
+                    (_, Some(_)) => s.next().map(|&t| (t, Ticks::Slave)),
+                    (Some(_), None) => m.next().map(|&t| (t, Ticks::Master)),
+                    (None, None) => None,
+                }))
+            }
+        }
+    }
+}
+
+/// Runs `trial` in virtual time.
 ///
 /// # Errors
 /// [`SimError`] for refused parameters.
 pub fn run(trial: &VirtualTrial) -> Result<TrialMetrics, SimError> {
+    run_on(trial, &Schedule::Nominal)
+}
+
+/// Runs `trial` on `schedule`'s period starts (its `seconds` only bound a nominal one).
+///
+/// # Errors
+/// [`SimError`] for refused parameters, or a replayed schedule whose times are not finite and
+/// ascending.
+pub fn run_on(trial: &VirtualTrial, schedule: &Schedule) -> Result<TrialMetrics, SimError> {
+    if let Schedule::Replayed { master_s, slave_s } = schedule {
+        for times in [master_s, slave_s] {
+            if times.is_empty()
+                || times.iter().any(|t| !(t.is_finite() && *t >= 0.0))
+                || times.windows(2).any(|w| w[1] < w[0])
+            {
+                return Err(SimError::Schedule);
+            }
+        }
+    }
     for (field, value) in [("seconds", trial.seconds), ("settle_s", trial.settle_s)] {
         if !(value.is_finite() && value >= 0.0) || (field == "seconds" && value == 0.0) {
             return Err(SimError::Duration { field, value });
@@ -376,18 +445,27 @@ pub fn run(trial: &VirtualTrial) -> Result<TrialMetrics, SimError> {
     master.core.supervisor().start();
     slave.core.supervisor().start();
 
-    let steps = (trial.seconds / dt).round() as usize;
-    let mut series = TrackingSeries::with_capacity(steps / 10 + 1);
+    let nominal_steps = (trial.seconds / dt).round() as usize;
+    let mut series = TrackingSeries::with_capacity(nominal_steps / 10 + 1);
     let mut first_fault_s = None;
     let mut slave_safe_hold_s = 0.0;
     let mut finite = true;
     let (mut master_state, mut slave_state) = (SafetyState::Idle, SafetyState::Idle);
     let mut passivity = PassivityStats::default();
-    for k in 0..steps {
-        let now_s = k as f64 * dt;
+    let mut last_master = None;
+    let (mut steps, mut last_s) = (0_usize, 0.0_f64);
+    for (now_s, who) in schedule.events(nominal_steps, dt) {
         clock.set_ns((now_s * 1e9).round() as u64);
-        let m = master.tick(now_s);
+        if who == Ticks::Master {
+            last_master = Some(master.tick(now_s));
+            continue;
+        }
         let s = slave.tick(now_s);
+        // A period of the pair: the master's newest and this one of the slave.
+        let Some(m) = last_master else { continue };
+        let k = steps;
+        steps += 1;
+        last_s = now_s;
         (master_state, slave_state) = (m.state, s.state);
         if s.state == SafetyState::SafeHold {
             slave_safe_hold_s += dt;
@@ -421,7 +499,10 @@ pub fn run(trial: &VirtualTrial) -> Result<TrialMetrics, SimError> {
             }
         }
     }
-    let simulated_s = steps as f64 * dt;
+    let simulated_s = match schedule {
+        Schedule::Nominal => steps as f64 * dt,
+        Schedule::Replayed { .. } => last_s + dt,
+    };
     let sent = (master.sent + slave.sent) as f64 / 2.0;
     let metrics = series.metrics(scaling.alpha, 1e-3);
     let oscillating = metrics.amplitude_m > OSCILLATION_FACTOR * trial.rig.travel_m / 2.0;
