@@ -526,7 +526,7 @@ pub fn site_router(
 ) -> Running {
     let path = |f: &str| format!("{:?}", certs.join(f).display().to_string());
     let (pem, key) = (path(&format!("{name}.pem")), path(&format!("{name}.key")));
-    let bin = workspace_binary("telehaptic-router", "telehaptic-router");
+    let bin = workspace_binary("router", "telehaptic-router");
     let mut command = match netns {
         Some(ns) => {
             let mut c = Command::new("ip");

@@ -35,7 +35,7 @@ impl Netem {
     /// If `up.sh` fails (its error is in the message).
     #[must_use]
     pub fn up(prefix: &str, profile: &Path, ports: &str, relay_opts: &[&str]) -> Self {
-        let relay = workspace_binary("telehaptic-relay", "telehaptic-relay");
+        let relay = workspace_binary("relay", "telehaptic-relay");
         let net = Self {
             prefix: prefix.to_owned(),
             state: PathBuf::from(format!("/run/telehaptic-netem-{prefix}")),

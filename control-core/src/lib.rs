@@ -16,12 +16,12 @@
 //! - [`measurement_rig`]: the palpation device's probe controller (Table 5.1) and XYZ stage
 //!   (Eq. 5.15–5.24, Table 5.7);
 //! - [`bilateral`]: 4-channel bilateral control in modal space, scaled and oblique (ch. 3);
-//! - [`compensation`]: delay compensation (CDOB with echo re-basing);
+//! - [`cdob`]: delay compensation (CDOB with echo re-basing);
 //! - [`passivity`]: the time-domain passivity observer and controller on the network;
 //! - [`analysis`]: polynomials, Routh–Hurwitz, frequency responses, peaks and cut-offs of the
 //!   DOB, position and force loops (Eq. 2.34–2.57, 2.64–2.65);
 //! - [`pipeline`]: the bilateral station's observers and law as Table 4.3 builds them;
-//! - [`timing`]: the sample period (default 0.1 ms, as in the thesis).
+//! - [`period`]: the sample period (default 0.1 ms, as in the thesis).
 //!
 //! Equation numbers in the docs refer to the thesis this project implements: *Safety Surgery
 //! and Quantitative Pathological Evaluation Based on Haptic Technology*, Ph.D. thesis, Keio
@@ -30,7 +30,7 @@
 pub mod actuator;
 pub mod analysis;
 pub mod bilateral;
-pub mod compensation;
+pub mod cdob;
 pub mod control;
 pub mod device;
 pub mod ehts;
@@ -39,9 +39,9 @@ pub mod forceps;
 pub mod measurement_rig;
 pub mod observer;
 pub mod passivity;
+pub mod period;
 pub mod pipeline;
-pub mod timing;
 pub mod wave;
 
 pub use error::DesignError;
-pub use timing::SamplePeriod;
+pub use period::SamplePeriod;

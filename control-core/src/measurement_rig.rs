@@ -25,7 +25,7 @@ use crate::actuator::{ActuatorKind, ActuatorParams};
 use crate::control::{MotionCommand, PdGains, RobustPositionControl};
 use crate::error::DesignError;
 use crate::observer::{DisturbanceObserver, MinOrderDob};
-use crate::timing::SamplePeriod;
+use crate::period::SamplePeriod;
 
 /// Table 5.1: the VCM's nominal model and the position controller that pushes the probe.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::actuator::{FrictionModel, NominalPlant};
 use crate::error::{DesignError, positive};
-use crate::timing::SamplePeriod;
+use crate::period::SamplePeriod;
 
 /// The longest gap between two samples an observer integrates over, in control periods: a
 /// longer stall of the loop is integrated as this long (the simulated plants cap their gap at

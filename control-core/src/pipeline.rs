@@ -12,7 +12,7 @@ use crate::bilateral::{BilateralGains, BilateralSide, ModalBilateral, ModalReali
 use crate::ehts::EhtsTransmission;
 use crate::error::DesignError;
 use crate::observer::{FullOrderDob, FullOrderGains, ReactionForceObserver};
-use crate::timing::SamplePeriod;
+use crate::period::SamplePeriod;
 
 /// The instrument on the slave.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -7,7 +7,7 @@ FROM rust:1.95-bookworm AS build
 WORKDIR /src
 COPY . .
 RUN cargo build --release --locked \
-        -p master-station -p slave-station -p web-status -p telehaptic-relay -p telehaptic-router
+        -p station -p web-status -p relay -p router
 
 FROM debian:bookworm-slim
 RUN useradd --system --home /var/lib/telehaptic --create-home telehaptic

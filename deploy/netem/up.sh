@@ -39,7 +39,7 @@ if [ -z "$relay" ]; then
     relay=$(command -v telehaptic-relay || true)
     [ -n "$relay" ] || relay="$here/../../target/release/telehaptic-relay"
 fi
-[ -x "$relay" ] || die "no telehaptic-relay at $relay (cargo build --release -p telehaptic-relay, or --relay PATH)"
+[ -x "$relay" ] || die "no telehaptic-relay at $relay (cargo build --release -p relay, or --relay PATH)"
 
 trap 'echo "netem: setup failed; tearing down" >&2; "$here/down.sh"' ERR
 "$here/down.sh"

@@ -7,9 +7,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use palpation::analysis::analyse_recorded;
 use palpation::stats::{Group, TestResult, one_way_anova, paired, student, welch};
 use palpation::stiffness::{StiffnessIndex, stiffness_index};
+use palpation::trial_analysis::analyse_recorded;
 use recording::read::read_recording;
 use recording::record::PALPATION_METADATA;
 use serde::Deserialize;

@@ -1,6 +1,6 @@
 //! The slave station's palpation trial (thesis chapter 5): the measurement device — a VCM
 //! pushing a probe with a micro force sensor, and an XYZ stage under the specimen — runs the
-//! measurement protocol of [`palpation::protocol`] on the control thread, and the trial is
+//! measurement protocol of [`palpation::procedure`] on the control thread, and the trial is
 //! recorded like any other (MCAP, on the `/palpation` channel, with the specimens' models in
 //! the `palpation` metadata).
 //!
@@ -33,12 +33,12 @@ use control_core::control::{MotionCommand, RobustPositionControl};
 use control_core::error::DesignError;
 use control_core::measurement_rig::{ProbeParams, XyzStageControl, XyzStageParams};
 use control_core::observer::MinOrderDob;
-use control_core::timing::SamplePeriod;
-use palpation::protocol::{Measurement, Phase, ProtocolError, PushProtocol};
+use control_core::period::SamplePeriod;
+use palpation::procedure::{Measurement, Phase, ProtocolError, PushProtocol};
 use palpation::sensor::{ForceReading, ForceSensorSpec, MicroForceSensor, SensorError};
 use palpation::tissue::{Cohort, Specimen, TissueError};
-use plant::actuator::{SensorParams, SimulatedActuator};
 use plant::environment::{Environment, FreeSpace};
+use plant::simulated_actuator::{SensorParams, SimulatedActuator};
 use rand::SeedableRng;
 use recording::record::{PALPATION_METADATA, PalpationRecord, RecordingMetadata};
 use recording::writer::{FLUSH_INTERVAL, RecordingWriter};

@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use palpation::analysis::{TrialAnalysis, analyse_recorded};
+use palpation::trial_analysis::{TrialAnalysis, analyse_recorded};
 use palpation_station::{PalpationSummary, PalpationTrial, run_virtual};
 use recording::read::read_recording;
 use station_runtime::live::RecordingTarget;

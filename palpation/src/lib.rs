@@ -10,21 +10,21 @@
 //! - [`stats`]: the group statistics (Welch's, Student's and the paired t-test, the one-way
 //!   ANOVA) with the thesis's group summaries.
 //! - [`sensor`]: the micro force sensors of Tables 5.2 and 5.6, simulated.
-//! - [`protocol`]: the measurement protocol (stage to each point, find the surface, push at
+//! - [`procedure`]: the measurement protocol (stage to each point, find the surface, push at
 //!   constant velocity to the depth, retract) as an allocation-free state machine the
 //!   station's loop steps; it also stops the measurement at the force limit.
 //! - [`push`]: a recorded push's deformation from first contact, and the viscosity check
 //!   over pushes at several velocities (Eq. 5.9).
-//! - [`analysis`]: a whole recorded trial — every push's index, each specimen's mean, the
+//! - [`trial_analysis`]: a whole recorded trial — every push's index, each specimen's mean, the
 //!   group comparison and the viscosity checks.
 //!
 //! The station runs the protocol on its device (`station-runtime`'s palpation trial); this
 //! crate depends on no control or device code, so the analysis runs anywhere.
 
-pub mod analysis;
-pub mod protocol;
+pub mod procedure;
 pub mod push;
 pub mod sensor;
 pub mod stats;
 pub mod stiffness;
 pub mod tissue;
+pub mod trial_analysis;

@@ -9,14 +9,14 @@ use std::f64::consts::PI;
 
 use serde::Serialize;
 
-use crate::actuator::{SensorNoise, SensorParams, SimulatedActuator};
 use crate::environment::FreeSpace;
+use crate::simulated_actuator::{SensorNoise, SensorParams, SimulatedActuator};
 use control_core::actuator::ActuatorParams;
 use control_core::control::{MotionCommand, PdGains, RobustPositionControl};
 use control_core::ehts::TABLE_4_2_FORCEPS;
 use control_core::error::DesignError;
 use control_core::observer::DisturbanceObserver;
-use control_core::timing::SamplePeriod;
+use control_core::period::SamplePeriod;
 
 /// A sine-tracking position-control experiment.
 #[derive(Debug, Clone, Copy, PartialEq)]

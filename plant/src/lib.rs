@@ -4,17 +4,17 @@
 //! physics the control in `control-core` is designed for, kept apart from it so a station on
 //! real hardware carries none of it.
 //!
-//! - [`actuator`]: simulated linear and geared rotary actuators (Eq. 2.1–2.10, 2.18–2.21);
+//! - [`simulated_actuator`]: simulated linear and geared rotary actuators (Eq. 2.1–2.10, 2.18–2.21);
 //! - [`environment`]: what the actuator touches (free space, Kelvin–Voigt, Eq. 2.63, layered
 //!   tissue) and the virtual operator's hand;
 //! - [`ehts_load`]: an EHTS instrument with an environment at its tip, seen from its actuator;
-//! - [`device`]: the simulated master and slave station devices (`control_core::device::Device`);
+//! - [`simulated_device`]: the simulated master and slave station devices (`control_core::device::Device`);
 //! - [`rig`]: the delay-free bilateral rig (master, EHTS slave, environment, §4.3.2);
 //! - [`experiment`]: the thesis's experiments in virtual time (e.g. Fig. 2-10's sine tracking).
 
-pub mod actuator;
-pub mod device;
 pub mod ehts_load;
 pub mod environment;
 pub mod experiment;
 pub mod rig;
+pub mod simulated_actuator;
+pub mod simulated_device;

@@ -19,11 +19,11 @@ use control_core::pipeline::{
 };
 use serde::{Deserialize, Serialize};
 
-use crate::actuator::{SensorNoise, SensorParams, SimulatedActuator};
 use crate::ehts_load::EhtsLoad;
 use crate::environment::{
     Environment, FreeSpace, KelvinVoigt, OperatorHand, OperatorMotion, VirtualOperator,
 };
+use crate::simulated_actuator::{SensorNoise, SensorParams, SimulatedActuator};
 
 /// What the instrument's tip meets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -16,9 +16,9 @@ use control_core::observer::{
     DisturbanceObserver, FullOrderDob, FullOrderGains, MinOrderDob, ObserverModel,
     PseudoDifferentiator, ReactionForceObserver,
 };
-use plant::actuator::{SensorNoise, SensorParams, SimulatedActuator};
 use plant::environment::{ConstantForce, Environment, KelvinVoigt};
 use plant::experiment::{SineTracking, TrackingResult};
+use plant::simulated_actuator::{SensorNoise, SensorParams, SimulatedActuator};
 
 const PERIOD: SamplePeriod = SamplePeriod::THESIS;
 const DT: f64 = 1.0e-4;

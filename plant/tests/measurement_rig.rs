@@ -3,8 +3,8 @@
 
 use control_core::SamplePeriod;
 use control_core::measurement_rig::{XyzStageControl, XyzStageParams};
-use plant::actuator::{SensorParams, SimulatedActuator};
 use plant::environment::FreeSpace;
+use plant::simulated_actuator::{SensorParams, SimulatedActuator};
 
 /// Simulated stage joints stepped toward `target` for `seconds`: the final work-space
 /// position and the largest overshoot past the target on any axis (m).

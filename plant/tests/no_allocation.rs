@@ -10,7 +10,7 @@ use control_core::actuator::{ActuatorParams, FrictionModel};
 use control_core::bilateral::{
     BilateralGains, BilateralSide, ModalBilateral, ModalRealization, Role, Scaling, SideState,
 };
-use control_core::compensation::{Cdob, EchoedState};
+use control_core::cdob::{Cdob, EchoedState};
 use control_core::control::{
     ForceGain, MotionCommand, PdGains, RobustForceControl, RobustPositionControl,
 };
@@ -19,10 +19,10 @@ use control_core::forceps::SliderCrank;
 use control_core::observer::{
     AnyDob, DobDesign, FullOrderDob, FullOrderGains, MinOrderDob, ReactionForceObserver,
 };
-use plant::actuator::{SensorNoise, SensorParams, SimulatedActuator};
 use plant::environment::{
     Environment, KelvinVoigt, LayeredTissue, OperatorMotion, TissueLayer, VirtualOperator,
 };
+use plant::simulated_actuator::{SensorNoise, SensorParams, SimulatedActuator};
 
 #[global_allocator]
 static GLOBAL: alloc_counter::Counting = alloc_counter::Counting;

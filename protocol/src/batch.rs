@@ -108,16 +108,19 @@ mod tests {
     /// The wire format is a contract: these bytes must not change without a version bump.
     #[test]
     fn golden_bytes() {
-        let heartbeat = crate::link::Frame::encode(
+        let mut frame = [0u8; MAX_FRAME_BYTES];
+        let n = crate::message::encode(
             1,
             &crate::message::Message::Heartbeat(crate::message::Heartbeat {
                 seq: 300,
                 sender_time_ns: 5,
             }),
+            &mut frame,
         )
         .unwrap();
+        let heartbeat = &frame[..n];
         let mut buf = Vec::new();
-        encode_batch(&[heartbeat.as_slice(), [0xAB, 0xCD].as_slice()], &mut buf).unwrap();
+        encode_batch(&[heartbeat, [0xAB, 0xCD].as_slice()], &mut buf).unwrap();
         assert_eq!(
             hex(&buf),
             "544202\

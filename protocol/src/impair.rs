@@ -521,7 +521,7 @@ pub enum Fate {
 }
 
 /// The impairment itself, apart from any transport: given when a frame arrived and how long
-/// it is, decides its fate. [`Impaired`] applies it in-process on a [`Link`];
+/// it is, decides its fate. [`crate::impaired::Impaired`] applies it in-process on a [`crate::link::Link`];
 /// `telehaptic-relay` applies the same model to real UDP datagrams and TCP byte streams, so
 /// one profile means the same thing in both places.
 ///

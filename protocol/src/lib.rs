@@ -10,12 +10,12 @@
 //! - [`link`]: the `Link` trait, and [`memory`] its in-memory pair;
 //! - [`impair`]: the impairment profile and model, pure: seeded latency, jitter, loss,
 //!   reordering, duplication, rate limits and outages; [`impaired`] applies them to any link;
-//! - [`timing`]: RTT, clock offset, one-way delay, jitter and loss statistics from the
+//! - [`link_timing`]: RTT, clock offset, one-way delay, jitter and loss statistics from the
 //!   timestamps every sample carries;
 //! - [`deadband`]: the perceptual deadband codec for haptic data reduction;
 //! - [`status`]: the JSON status any client can read; [`supervision`], the channel it and
 //!   operator commands travel on, apart from the peer's link;
-//! - [`recordings`]: how a station serves its recordings to other hosts (keys, documents);
+//! - [`recordings_api`]: how a station serves its recordings to other hosts (keys, documents);
 //! - `zenoh_link` (feature `zenoh`, on by default): the Zenoh link;
 //! - `quic_link` (feature `quic`, on by default): QUIC datagrams point to point (quinn).
 //!
@@ -29,16 +29,16 @@ pub mod impair;
 pub mod impaired;
 pub mod keyexpr;
 pub mod link;
+pub mod link_timing;
 pub mod memory;
 pub mod message;
 pub mod operator;
 #[cfg(feature = "quic")]
 pub mod quic_link;
-pub mod recordings;
+pub mod recordings_api;
 pub mod sequence;
 pub mod status;
 pub mod supervision;
-pub mod timing;
 #[cfg(feature = "zenoh")]
 pub mod zenoh_link;
 

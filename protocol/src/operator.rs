@@ -229,7 +229,7 @@ impl OperatorKey {
     /// The tag a station puts on its recordings reply on `reply_key` to a query that carried
     /// `nonce`: HMAC-SHA256 over the reply key, the nonce and the payload, so that only a
     /// holder of the site's key can answer for a station, and an old answer cannot be
-    /// replayed to a new query (`protocol::recordings`).
+    /// replayed to a new query (`protocol::recordings_api`).
     #[must_use]
     pub fn tag_reply(&self, reply_key: &str, nonce: &str, payload: &[u8]) -> [u8; REPLY_TAG_BYTES] {
         let mut ctx = hmac::Context::with_key(&self.0);

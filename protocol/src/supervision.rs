@@ -1,7 +1,7 @@
 //! What a station exchanges with those who watch it, apart from its peer: its status out
 //! (where any monitoring client reads it) and operator commands in (e-stop, acknowledge and
-//! start from a status service). A channel of its own, as the peer's frames have [`Link`]
-//! (crate::link::Link): impairing the peer link leaves it alone, and a transport without
+//! start from a status service). A channel of its own, as the peer's frames have
+//! [`crate::link::Link`]: impairing the peer link leaves it alone, and a transport without
 //! monitoring ([`Unwatched`]) has none.
 
 use crate::link::{Frame, LinkError};

@@ -39,6 +39,7 @@
 
 use std::path::PathBuf;
 use std::sync::Arc;
+use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 use zenoh::Wait;
@@ -333,7 +334,8 @@ pub struct ZenohLink {
     samples: Arc<FrameQueue>,
     controls: Arc<FrameQueue>,
     commands: Arc<FrameQueue>,
-    _subscribers: [zenoh::pubsub::Subscriber<()>; 3],
+    /// Undeclared first when the link drops ([`Drop`] below).
+    subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
     _token: zenoh::liveliness::LivelinessToken,
 }
 
@@ -412,7 +414,7 @@ impl ZenohLink {
             samples,
             controls,
             commands,
-            _subscribers: [sample_sub, control_sub, command_sub],
+            subscribers: vec![sample_sub, control_sub, command_sub],
             _token: token,
         })
     }
@@ -477,6 +479,22 @@ impl Link for ZenohLink {
 
     fn frames_refused(&self) -> u64 {
         self.samples.refused() + self.controls.refused() + self.commands.refused()
+    }
+}
+
+/// How long a closing link waits between undeclaring its subscribers and letting the session
+/// go: the peer stops sending once it has seen the undeclaration (well under a millisecond on
+/// loopback), and what it sent before lands on a session that still knows the peer's key
+/// expressions.
+const CLOSE_LINGER: Duration = Duration::from_millis(50);
+
+/// Closing in order: without it the session was torn down while the peer's samples were still
+/// arriving, and Zenoh logged `ERROR … Received Data for unknown expr_id` for each (a clean
+/// `deploy/live-trial.sh` ended with that line as the master closed).
+impl Drop for ZenohLink {
+    fn drop(&mut self) {
+        self.subscribers.clear();
+        std::thread::sleep(CLOSE_LINGER);
     }
 }
 

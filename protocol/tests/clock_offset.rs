@@ -7,8 +7,8 @@ use std::time::{Duration, Instant};
 use protocol::clock::{Clock, ManualClock, MonotonicClock, OffsetClock};
 use protocol::impair::{ImpairmentProfile, Jitter};
 use protocol::impaired::Impaired;
+use protocol::link_timing::LinkTiming;
 use protocol::memory::MemoryLink;
-use protocol::timing::LinkTiming;
 use protocol::{Expect, Frame, Link, MAX_FRAME_BYTES, Message, Sample, decode, encode};
 
 /// One station's side of the exchange.

@@ -358,6 +358,11 @@ pub(crate) fn example_palpation(period: u64) -> PalpationRecord {
     }
 }
 
+/// Named groups of strings stored as MCAP metadata records (resolved config, impairment,
+/// versions, clocks).
+pub type RecordingMetadata =
+    std::collections::BTreeMap<String, std::collections::BTreeMap<String, String>>;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -442,8 +447,3 @@ mod tests {
         }
     }
 }
-
-/// Named groups of strings stored as MCAP metadata records (resolved config, impairment,
-/// versions, clocks).
-pub type RecordingMetadata =
-    std::collections::BTreeMap<String, std::collections::BTreeMap<String, String>>;

@@ -1,4 +1,4 @@
-//! Serving a station's recordings over Zenoh to other hosts (`protocol::recordings` has the
+//! Serving a station's recordings over Zenoh to other hosts (`protocol::recordings_api` has the
 //! contract): a queryable on `telehaptic/<trial>/<role>/recordings/**` whose queries a thread
 //! of its own answers, so file I/O never runs in Zenoh's callbacks (which also carry the
 //! station's samples) and never near the control thread.
@@ -14,7 +14,7 @@
 //! query is dropped there unanswered. The thread reads at most
 //! [`ServeLimits::bytes_per_s`] from disk a second, so no client, however fast, and no file,
 //! however large, costs the station more. Every reply carries the site key's tag over its key,
-//! the query's nonce and its payload (`protocol::recordings`), so that a client can tell this
+//! the query's nonce and its payload (`protocol::recordings_api`), so that a client can tell this
 //! station's answer from anyone else's.
 
 use std::fs::File;
@@ -28,7 +28,7 @@ use std::time::{Duration, UNIX_EPOCH};
 use protocol::Role;
 use protocol::keyexpr::{PREFIX, TrialName};
 use protocol::operator::{MAX_NONCE_CHARS, OperatorKey};
-use protocol::recordings::{
+use protocol::recordings_api::{
     CHUNK_BYTES, MAX_INDEX_ENTRIES, RECORDING_EXTENSION, RecordingEntry, RecordingFault,
     RecordingIndex, RecordingInfo, RecordingName, RecordingRequest, chunk_count,
 };
@@ -115,7 +115,7 @@ const MAGIC: &[u8] = b"\x89MCAP0\r\n";
 pub enum ServeError {
     /// The request is malformed.
     #[error(transparent)]
-    Request(#[from] protocol::recordings::RecordingKeyError),
+    Request(#[from] protocol::recordings_api::RecordingKeyError),
     /// No such recording.
     #[error("no recording {0}")]
     NotFound(RecordingName),

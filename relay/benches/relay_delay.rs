@@ -4,7 +4,7 @@
 //! run — straight to the receiver. Prints the one-way delay minus the configured 10 ms, and the
 //! relay's own release error (how late its timer sent each frame).
 //!
-//! `cargo bench -p telehaptic-relay --bench relay_delay` (add `-- --spin-us 0` to see the
+//! `cargo bench -p relay --bench relay_delay` (add `-- --spin-us 0` to see the
 //! timer without spinning).
 
 use std::io::{Read, Write};
@@ -12,7 +12,7 @@ use std::net::{SocketAddr, TcpListener, TcpStream, UdpSocket};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use telehaptic_relay::{Relay, SharedProfile, release, tcp, udp};
+use relay::{Relay, SharedProfile, release, tcp, udp};
 
 const MESSAGE: usize = 48;
 const RATE_HZ: u64 = 10_000;

@@ -4,7 +4,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 /// The most bytes one direction holds for release. Beyond it a stream's reader waits (the
-/// sender sees TCP's back-pressure) and datagrams are dropped ([`DirectionReport::dropped_full`]).
+/// sender sees TCP's back-pressure) and datagrams are dropped ([`crate::direction_stats::DirectionReport::dropped_full`]).
 /// 16 MiB is 6.7 s of a 10 kHz pair's Zenoh stream at the 2.4 MB/s measured on loopback.
 pub const MAX_HELD_BYTES_PER_DIRECTION: usize = 16 << 20;
 /// The most bytes the whole relay holds for release.

@@ -16,14 +16,14 @@
 //!   its own precise timer ([`release::PreciseTimer`]: sleep with 1 ns timer slack to shortly
 //!   before the deadline, then spin) because tokio's timer has 1 ms granularity here; it
 //!   measures how late every frame left, the relay's own delay error.
-//! - [`control`]: a Unix socket (and SIGHUP) to change the profile while a trial runs.
+//! - [`control_socket`]: a Unix socket (and SIGHUP) to change the profile while a trial runs.
 //! - [`netem`]: the same profile as `tc netem` arguments, for kernels that have it.
 
 pub mod budget;
-pub mod control;
+pub mod control_socket;
+pub mod direction_stats;
 pub mod netem;
 pub mod release;
-pub mod stats;
 pub mod tcp;
 pub mod udp;
 
@@ -33,7 +33,7 @@ use std::sync::{Arc, Mutex, PoisonError};
 use protocol::impair::{ImpairmentModel, ImpairmentProfile, ProfileError};
 
 use crate::budget::{HeldBudget, Reservation};
-use crate::stats::{DirectionStats, Registry};
+use crate::direction_stats::{DirectionStats, Registry};
 
 /// The profile every direction applies, replaceable at run time: readers compare a generation
 /// number (one atomic load per frame) and re-read the profile only when it changed.

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use telehaptic_relay::{Relay, SharedProfile, control, netem, release, tcp, udp};
+use relay::{Relay, SharedProfile, control_socket, netem, release, tcp, udp};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -131,11 +131,13 @@ fn main() -> Result<()> {
             let line = match command.as_slice() {
                 [verb, file] if verb == "load" => format!(
                     "set-json {}",
-                    serde_json::to_string(&control::load_profile(std::path::Path::new(file))?)?
+                    serde_json::to_string(&control_socket::load_profile(std::path::Path::new(
+                        file
+                    ))?)?
                 ),
                 _ => command.join(" "),
             };
-            let answer = control::send(&socket, &line)
+            let answer = control_socket::send(&socket, &line)
                 .with_context(|| format!("reaching the relay at {}", socket.display()))?;
             println!("{answer}");
             if answer.starts_with("error") {
@@ -144,7 +146,7 @@ fn main() -> Result<()> {
             Ok(())
         }
         Command::NetemArgs { profile } => {
-            let p = control::parse_profile(&profile)?;
+            let p = control_socket::parse_profile(&profile)?;
             println!("{}", netem::netem_args(&p)?.join(" "));
             Ok(())
         }
@@ -162,7 +164,7 @@ fn run(args: &RunArgs) -> Result<()> {
         bail!("--udp-idle-s must be a positive number of seconds");
     }
     let profile = match &args.profile {
-        Some(spec) => control::parse_profile(spec)?,
+        Some(spec) => control_socket::parse_profile(spec)?,
         None => protocol::impair::ImpairmentProfile::default(),
     };
     let shared = SharedProfile::new(profile).context("the profile")?;
@@ -186,7 +188,7 @@ fn run(args: &RunArgs) -> Result<()> {
         eprintln!("telehaptic-relay: tcp {bound} -> {upstream}");
     }
     if let Some(path) = &args.control {
-        control::serve(&relay, path)
+        control_socket::serve(&relay, path)
             .with_context(|| format!("control socket {}", path.display()))?;
         eprintln!("telehaptic-relay: control socket {}", path.display());
     }
@@ -242,7 +244,7 @@ fn run(args: &RunArgs) -> Result<()> {
 fn reload(relay: &Relay, spec: Option<&str>) {
     match spec {
         Some(path) if !path.contains('=') => {
-            match control::load_profile(std::path::Path::new(path))
+            match control_socket::load_profile(std::path::Path::new(path))
                 .and_then(|p| relay.profile.set(p).map_err(anyhow::Error::from))
             {
                 Ok(generation) => eprintln!(

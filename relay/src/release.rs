@@ -18,7 +18,7 @@ use std::time::Duration;
 
 use protocol::clock::{Clock, MonotonicClock};
 
-use crate::stats::DirectionStats;
+use crate::direction_stats::DirectionStats;
 
 /// Sleep-then-spin waiting on `CLOCK_MONOTONIC`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

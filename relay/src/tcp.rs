@@ -19,7 +19,7 @@ const CONNECT_TIMEOUT: Duration = Duration::from_secs(5);
 /// Connections relayed at once (four threads each); further ones are closed at once.
 pub const MAX_CONNECTIONS: usize = 64;
 /// How long a write to a side that does not read may block before the connection is closed:
-/// a stalled consumer holds its direction's bytes ([`crate::MAX_HELD_BYTES_PER_DIRECTION`])
+/// a stalled consumer holds its direction's bytes ([`crate::budget::MAX_HELD_BYTES_PER_DIRECTION`])
 /// and two threads for this long, not for ever.
 pub const STALLED_WRITE_TIMEOUT: Duration = Duration::from_secs(30);
 

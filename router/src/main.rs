@@ -43,9 +43,9 @@ fn main() -> Result<()> {
     // SAFETY: first statement of `main`, before any other thread exists.
     unsafe { protocol::zenoh_link::use_station_runtime() };
     let args = Args::parse();
-    let config = telehaptic_router::router_config(args.config.as_deref(), &args.overrides)
+    let config = router::router_config(args.config.as_deref(), &args.overrides)
         .context("router configuration refused")?;
-    telehaptic_router::require_closed(&config, args.insecure_loopback)
+    router::require_closed(&config, args.insecure_loopback)
         .context("router configuration refused")?;
     if args.insecure_loopback {
         eprintln!(

@@ -8,8 +8,8 @@
 //! - [`metrics`]: tracking metrics, the same for virtual-time and live trials;
 //! - [`simulated_cores`]: both stations' cores on the simulated rig devices.
 
-use plant::device::{SimulatedMaster, SimulatedSlave, simulated_devices};
 use plant::rig::RigConfig;
+use plant::simulated_device::{SimulatedMaster, SimulatedSlave, simulated_devices};
 use station_runtime::compensation::Compensation;
 use station_runtime::core::{BuildError, PassivityConfig, StationCore, station_pair};
 use station_runtime::supervisor::SafetyLimits;

@@ -1,5 +1,5 @@
 //! Tracking metrics of a trial, computed the same way for virtual-time trials
-//! ([`crate::sim`]) and for live trials from the two stations' recordings
+//! ([`crate::trial`]) and for live trials from the two stations' recordings
 //! ([`from_recordings`]), so the two can be compared.
 //!
 //! Over the analysed window (after `settle_s`, which covers the first arrival and alignment):

@@ -6,7 +6,7 @@
 use plant::rig::{RigConfig, RigEnvironment};
 
 use control_core::pipeline::{Instrument, MASTER};
-use plant::device::{SimulatedMaster, SimulatedSlave};
+use plant::simulated_device::{SimulatedMaster, SimulatedSlave};
 use protocol::Sample;
 use sim::simulated_cores;
 use station_runtime::compensation::Compensation;

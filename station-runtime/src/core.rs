@@ -1,44 +1,20 @@
 //! One station's control period, pure: what the live real-time thread and `telehaptic-sim`
-//! both run. No I/O, no allocation, no locks: the caller hands in
-//! the newest remote sample that arrived and gets back the sample to send.
+//! both run. No I/O, no allocation, no locks: the caller hands in the samples that arrived and
+//! gets back the sample to send.
 //!
-//! ## What each station computes and sends
-//! With compensation **`none`** (the symmetric 4-channel law, thesis ch. 3, over a network):
-//! each station senses its device (DOB velocity, RFOB force), evaluates the modal law with its
-//! own state and the newest *delayed* remote state, and sends its position, velocity and force
-//! estimate. Nothing compensates the delay.
+//! ## Stages
+//! [`StationCore::step`] runs, in order: **sense** (the device and the observers over the
+//! measured period), **remote** (the samples that arrived; the compensation method's own
+//! stage), **compensate** (the remote state the law uses), **law** (the 4-channel law, Eq.
+//! 3.10, or the method's replacement), **supervise** (the passivity observer, the receiver's
+//! envelope, the safety supervisor, the hold), **actuate** (a finite, rated current) and
+//! **emit** (the outgoing sample with the method's wire fields). The methods are
+//! [`crate::compensation`]'s: with `none` each station evaluates the law with its own state and
+//! the newest *delayed* remote state, and nothing compensates the delay; `cdob`, `tdpa` and
+//! `wave` are described in their modules.
 //!
-//! With **`cdob`** (research note §1.4, Option A, plus a slave-side servo): the **master**
-//! runs the [`Cdob`] on the slave references it sends,
-//! evaluates the law with the *compensated* slave position and velocity (the force stays
-//! delayed), computes both sides' acceleration references, and sends its own state plus a
-//! [`SlaveReference`]: the slave's acceleration reference and the state of the master's
-//! nominal slave model it is applied from, with the sequence number. The **slave** plays the
-//! references out of a jitter buffer and applies each through its DOB *plus a PD servo
-//! (Table 4.3's K_p, K_v) from its measured state to that model state* (less the offset found
-//! when it started applying references), and echoes the sequence number of the reference its
-//! measurement reflects (`echo_seq`). It sends its position, velocity and force estimate.
-//!
-//! The servo is what makes the slave the nominal `1/s²` plant the CDOB predicts. Without it
-//! (the reference alone, as the note's minimal model has it) the EHTS slave tracked free
-//! motion at 39.7 µm aligned RMS and the soft object at 153.5 µm, worse than `none`: its static
-//! friction held it until its DOB wound up, then it lurched, and its contact force and model
-//! mismatch reached its acceleration only through a round trip and the slow re-basing. A slave
-//! integrating the references into its own model instead (no model state on the wire) tracked
-//! 1.2 µm with no jitter or loss, but every lost or late reference left it a velocity step
-//! apart from the master's model: 80 µm with them. Sending the model state removes that drift.
-//!
-//! On the hard block the servo (0.03 kg × 10⁴ s⁻² = 300 N/m) is soft against the 5 kN/m
-//! block, so the slave lags the model while the contact force comes back one trip late; a
-//! re-basing gain `g_r` above ~30 rad/s feeds that mismatch back through the delay
-//! (`docs/performance.md`, "CDOB tracking", has the figures).
-//!
-//! The slave plays the references out of a jitter buffer, one per period, a constant
-//! [`PLAYOUT_LAG_TICKS`] behind the newest: the master's model assumes each is applied exactly
-//! once, in order. A lost one repeats the last acceleration from the model state it leads to.
-//!
-//! Both send `echo_seq` and `echo_hold_ns` (how long the echoed sample was held), from which
-//! the peer gets RTT without clock sync ([`protocol::timing`]).
+//! Both stations send `echo_seq` and `echo_hold_ns` (how long the echoed sample was held), from
+//! which the peer gets RTT without clock sync ([`protocol::link_timing`]).
 //!
 //! ## Time
 //! Each period runs over the period *measured* since the last one (`now_s` differences): the

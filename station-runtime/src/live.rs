@@ -1401,8 +1401,8 @@ mod tests {
     use crate::handshake::PROTOCOL_VERSION;
     use crate::supervisor::SafetyLimits;
     use control_core::pipeline::Instrument;
-    use plant::device::{SimulatedMaster, SimulatedSlave, simulated_devices};
     use plant::rig::{RigConfig, RigEnvironment};
+    use plant::simulated_device::{SimulatedMaster, SimulatedSlave, simulated_devices};
     use protocol::LinkError;
     use protocol::memory::MemoryLink;
     use protocol::supervision::Unwatched;

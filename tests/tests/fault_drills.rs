@@ -28,12 +28,12 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use recording::read::{Recording, read_recording};
-use telehaptic_tests::checks::{
+use tests::checks::{
     FORCE_LIMIT_N, Hold, NO_JUMP_M_S, assert_resumes, fault_context, holds, number, peak_speed_m_s,
     peak_tip_force_n,
 };
-use telehaptic_tests::netem::{Netem, http_get, in_netns, repo};
-use telehaptic_tests::{
+use tests::netem::{Netem, http_get, in_netns, repo};
+use tests::{
     Running, StationPair, gen_certs, monotonic_ns, netns_unavailable, python_dir, recordings,
     site_router, summary, workspace_binary,
 };
@@ -307,9 +307,7 @@ impl Drill {
             format!(
                 "listen = {WEB_ADDR:?}\nstale_after_s = 1.0\n[limits]\nquery_timeout_s = 10.0\n\
                  [operator]\nkey_file = {:?}\n[zenoh]\n{}",
-                telehaptic_tests::operator_key(&pair.dir)
-                    .display()
-                    .to_string(),
+                tests::operator_key(&pair.dir).display().to_string(),
                 tls_section(&certs, "web-status", None, &web_connect)
             ),
         )

@@ -11,13 +11,11 @@ use std::time::Duration;
 
 use protocol::status::StationStatus;
 use recording::read::read_recording;
-use telehaptic_tests::checks::{
+use tests::checks::{
     FORCE_LIMIT_N, NO_JUMP_M_S, assert_resumes, fault_context, holds, peak_speed_m_s,
     peak_tip_force_n, transitions,
 };
-use telehaptic_tests::{
-    StationPair, monotonic_ns, python_dir, python_read_recording, recordings, summary,
-};
+use tests::{StationPair, monotonic_ns, python_dir, python_read_recording, recordings, summary};
 
 static ONE_TRIAL_AT_A_TIME: Mutex<()> = Mutex::new(());
 

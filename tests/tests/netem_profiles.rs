@@ -4,8 +4,8 @@
 //! a reliable stream), and the relay's own release error. Needs root; skipped elsewhere.
 
 use protocol::impair::{ImpairmentProfile, Loss};
-use telehaptic_tests::netem::{Netem, repo};
-use telehaptic_tests::{Running, StationPair, netns_unavailable, summary};
+use tests::netem::{Netem, repo};
+use tests::{Running, StationPair, netns_unavailable, summary};
 
 /// The profiles run, by file name; N0 (no impairment) first, as the path's own round trip.
 const PROFILES: &[&str] = &[
@@ -49,7 +49,7 @@ fn station_round_trips_through_the_relay_match_each_profile() {
         let profile =
             ImpairmentProfile::from_toml(&std::fs::read_to_string(&file).unwrap()).unwrap();
         let one_way = |p: &ImpairmentProfile| {
-            2.0 * telehaptic_relay::expected_one_way_ms(p, 10_000.0, 5.0, true).unwrap()
+            2.0 * relay::expected_one_way_ms(p, 10_000.0, 5.0, true).unwrap()
         };
         // Over TCP a lost piece holds the stream behind it for a retransmission, and how many
         // samples share a piece (a segment the relay reads at once) depends on the machine's
@@ -97,7 +97,7 @@ fn station_round_trips_through_the_relay_match_each_profile() {
     }
     // The relay's own error, how late its timer released frames, is reported for every
     // direction. Sharing two cores with both stations' real-time threads it is not the
-    // bench's (`cargo bench -p telehaptic-relay`, an idle machine): docs/guide.md has both.
+    // bench's (`cargo bench -p relay`, an idle machine): docs/guide.md has both.
     let directions = stats.as_array().unwrap();
     assert_eq!(
         directions.len(),

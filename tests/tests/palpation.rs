@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use telehaptic_tests::{Running, free_port, station_config, workspace_binary};
+use tests::{Running, free_port, station_config, workspace_binary};
 
 fn write(path: &Path, text: &str) {
     std::fs::write(path, text).unwrap();
@@ -100,7 +100,7 @@ fn a_recorded_cohort_is_analysed_by_the_cli_and_summarised_by_web_status() {
     assert_eq!(file.parent().unwrap(), recordings);
 
     // The CLI's analysis of the file.
-    let design = workspace_binary("telehaptic-design", "telehaptic-design");
+    let design = workspace_binary("design", "telehaptic-design");
     let a = json_of(
         Command::new(&design)
             .args(["stiffness", "--json", "--recording"])
@@ -126,9 +126,7 @@ fn a_recorded_cohort_is_analysed_by_the_cli_and_summarised_by_web_status() {
         &format!(
             // The site's operator key, the station's: it tags its recordings answers with it.
             "listen = \"127.0.0.1:{http_port}\"\n[zenoh]\nconnect = [\"tcp/127.0.0.1:{slave_port}\"]\n[limits]\nquery_timeout_s = 10.0\n[operator]\nkey_file = {:?}\n",
-            telehaptic_tests::operator_key(dir.path())
-                .display()
-                .to_string()
+            tests::operator_key(dir.path()).display().to_string()
         ),
     );
     let web = Running::spawn(

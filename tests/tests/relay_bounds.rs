@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use telehaptic_tests::{Running, free_port, workspace_binary};
+use tests::{Running, free_port, workspace_binary};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
@@ -39,7 +39,7 @@ fn proc_status(pid: nix::unistd::Pid) -> (u64, u64, u32) {
 }
 
 fn relay(args: &[&str]) -> Running {
-    let mut command = Command::new(workspace_binary("telehaptic-relay", "telehaptic-relay"));
+    let mut command = Command::new(workspace_binary("relay", "telehaptic-relay"));
     command
         .arg("run")
         .args(["--fifo", "0"])

@@ -20,7 +20,7 @@ use protocol::operator::{OperatorKey, unix_now_ns};
 use protocol::status::StationStatus;
 use protocol::{ControlCommand, ControlMessage, Frame, Message};
 use recording::read::{Recording, read_recording};
-use telehaptic_tests::{
+use tests::{
     Running, StationPair, free_port, operator_key, python_dir, recordings, summary,
     workspace_binary,
 };
@@ -470,7 +470,7 @@ impl Drop for Mounted {
 
 #[test]
 fn a_recorder_that_runs_out_of_disk_holds_the_station_and_ends_the_trial() {
-    if let Some(why) = telehaptic_tests::netns_unavailable() {
+    if let Some(why) = tests::netns_unavailable() {
         eprintln!("skipped: mounting a tmpfs {why}");
         return;
     }
@@ -494,7 +494,7 @@ fn a_recorder_that_runs_out_of_disk_holds_the_station_and_ends_the_trial() {
     } = start_watched(&pair, "60");
     let addr: std::net::SocketAddr = format!("127.0.0.1:{http_port}").parse().unwrap();
     let get = |path: &str| -> Option<serde_json::Value> {
-        let (code, body) = telehaptic_tests::netem::http_get(addr, path).ok()?;
+        let (code, body) = tests::netem::http_get(addr, path).ok()?;
         (code == 200)
             .then(|| serde_json::from_str(&body).ok())
             .flatten()

@@ -8,9 +8,7 @@
 
 use std::process::Command;
 
-use telehaptic_tests::{
-    Running, StationPair, free_port, python_dir, recordings, summary, workspace_binary,
-};
+use tests::{Running, StationPair, free_port, python_dir, recordings, summary, workspace_binary};
 
 /// The stations' control rate in this test.
 const WEB_TEST_RATE_HZ: f64 = 10_000.0;
@@ -57,7 +55,7 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
             "listen = \"127.0.0.1:{http_port}\"\n[zenoh]\nconnect = [{:?}, {:?}]\n[limits]\nexport_bytes = 16777216\nquery_timeout_s = 10.0\n[operator]\nkey_file = {:?}\n",
             pair.slave_endpoint,
             pair.master_endpoint,
-            telehaptic_tests::operator_key(&pair.dir).display().to_string()
+            tests::operator_key(&pair.dir).display().to_string()
         ),
     )
     .unwrap();
@@ -280,7 +278,7 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
         std::fs::read(&kept[0]).unwrap(),
         "the download is the station's file, byte for byte"
     );
-    let periods = telehaptic_tests::python_read_recording(&downloaded)["periods"]
+    let periods = tests::python_read_recording(&downloaded)["periods"]
         .as_u64()
         .unwrap();
     assert_eq!(v["csv"]["code"], 200);
@@ -351,7 +349,7 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
             let newest = recordings(&pair.dir, name).pop();
             let context = newest
                 .and_then(|f| recording::read::read_recording(&f).ok())
-                .map(|r| telehaptic_tests::checks::fault_context(&r))
+                .map(|r| tests::checks::fault_context(&r))
                 .unwrap_or_default();
             panic!("{name} faulted: {v}\n{context}");
         }

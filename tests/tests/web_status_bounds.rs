@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use protocol::Role;
 use protocol::status::StationStatus;
-use telehaptic_tests::{Running, free_port, operator_key, workspace_binary};
+use tests::{Running, free_port, operator_key, workspace_binary};
 use zenoh::Wait;
 
 const TOKEN: &str = "web-status-bounds-token-42";

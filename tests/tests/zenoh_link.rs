@@ -11,7 +11,7 @@ use protocol::status::StationStatus;
 use protocol::supervision::Supervision;
 use protocol::zenoh_link::{ZenohConfig, ZenohLink};
 use protocol::{Frame, Link};
-use telehaptic_tests::{free_port, python_dir};
+use tests::{free_port, python_dir};
 
 fn pair(trial: &TrialName) -> (ZenohLink, ZenohLink) {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());

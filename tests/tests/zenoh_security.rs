@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use protocol::message::Role;
 use protocol::zenoh_link::{ZenohConfig, ZenohLink, ZenohTls};
-use telehaptic_tests::{Running, StationPair, free_port, gen_certs, site_router, summary};
+use tests::{Running, StationPair, free_port, gen_certs, site_router, summary};
 use zenoh::Wait;
 
 /// The control rate of the two-site trial: the thesis's 10 kHz.
@@ -42,7 +42,7 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
 }
 
 fn deploy(path: &str) -> PathBuf {
-    telehaptic_tests::netem::repo().join("deploy").join(path)
+    tests::netem::repo().join("deploy").join(path)
 }
 
 /// A lab: certificates from the lab CA (and a rogue CA's), two site routers on loopback.
@@ -362,7 +362,7 @@ fn the_acl_holds_each_role_to_its_own_keys() {
 /// only.
 #[test]
 fn the_router_refuses_to_run_open_unless_told_insecure_loopback() {
-    let router = telehaptic_tests::workspace_binary("telehaptic-router", "telehaptic-router");
+    let router = tests::workspace_binary("router", "telehaptic-router");
     let run = |args: &[&str]| {
         std::process::Command::new(&router)
             .args(args)

@@ -5,7 +5,7 @@ use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 
-use crate::recordings::FetchError;
+use crate::recordings_client::FetchError;
 
 /// An API error: a status code and a message, as JSON `{"error": …}`.
 #[derive(Debug, thiserror::Error)]

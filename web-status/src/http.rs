@@ -32,13 +32,13 @@ use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
-use protocol::recordings::RecordingInfo;
+use protocol::recordings_api::RecordingInfo;
 use protocol::{ControlCommand, ControlMessage, Frame, Message};
 use serde::Serialize;
 use utoipa::OpenApi;
 
 use crate::error::{ApiError, ErrorBody};
-use crate::recordings::{RecordingId, RecordingView};
+use crate::recordings_client::{RecordingId, RecordingView};
 use crate::registry::{StationId, StationView, TrialView};
 use crate::security::{Refusal, client_ip};
 use crate::state::{AppState, DOWNLOADS_AT_ONCE};
@@ -193,7 +193,7 @@ async fn recording(
     let id = recording_id(&id)?;
     let mut info = s.recordings()?.info(&id).await?;
     if !authenticated {
-        crate::recordings::redact(&mut info);
+        crate::recordings_client::redact(&mut info);
     }
     Ok(Json(info))
 }
@@ -648,8 +648,8 @@ pub fn router(state: AppState, body_bytes: usize, cors_origins: &[String]) -> Ro
         .route("/healthz", get(healthz))
         .route("/readyz", get(readyz));
     let status = Router::new()
-        .route("/", get(crate::live::page))
-        .route("/api/live", get(crate::live::events))
+        .route("/", get(crate::live_page::page))
+        .route("/api/live", get(crate::live_page::events))
         .route("/metrics", get(metrics))
         .route("/api/stations", get(stations))
         .route("/api/stations/{id}", get(station))

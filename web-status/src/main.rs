@@ -136,11 +136,11 @@ async fn serve() -> Result<()> {
     .layer(tower_http::timeout::RequestBodyTimeoutLayer::new(
         Duration::from_secs_f64(config.limits.request_timeout_s),
     ));
-    let limits = web_status::serve::ConnectionLimits {
-        max_connections: web_status::serve::fit_open_files(config.limits.max_connections),
+    let limits = web_status::listener::ConnectionLimits {
+        max_connections: web_status::listener::fit_open_files(config.limits.max_connections),
         header_timeout: Duration::from_secs_f64(config.limits.header_timeout_s),
     };
-    web_status::serve::serve(listener, app, limits, shutdown_signal())
+    web_status::listener::serve(listener, app, limits, shutdown_signal())
         .await
         .context("serving HTTP")?;
     drop(discovery);

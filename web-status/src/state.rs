@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex, OnceLock, PoisonError};
 use std::time::{Duration, Instant};
 
 use crate::error::ApiError;
-use crate::recordings::RecordingsClient;
+use crate::recordings_client::RecordingsClient;
 use crate::registry::Registry;
 use crate::security::Security;
 

@@ -3,7 +3,7 @@
 //! (half the round trip, and the age of the newest remote sample) against time.
 //!
 //! A palpation trial's recording (thesis ch. 5) is summarised by its analysis instead
-//! ([`palpation::analysis`]: every push's stiffness index, each specimen against its model, the
+//! ([`palpation::trial_analysis`]: every push's stiffness index, each specimen against its model, the
 //! groups compared, the viscosity check), and plotted as its position–force curves and a
 //! box-plus-swarm plot of the specimens' `K̃` per group, the figures of Figs. 5-9 and 5-10.
 //!
@@ -13,7 +13,7 @@
 
 use std::fmt::Write as _;
 
-use palpation::analysis::{TrialAnalysis, analyse_recorded};
+use palpation::trial_analysis::{TrialAnalysis, analyse_recorded};
 use recording::read::{JsonObject, Recording};
 use recording::record::PALPATION_METADATA;
 use serde::Serialize;

@@ -14,7 +14,7 @@ use protocol::operator::OperatorKey;
 use recording::serve::{RecordingsServer, ServeLimits};
 use tower::ServiceExt;
 use web_status::http::router;
-use web_status::recordings::{FetchError, RecordingId, RecordingsClient};
+use web_status::recordings_client::{FetchError, RecordingId, RecordingsClient};
 use web_status::registry::Registry;
 use web_status::security::Security;
 use web_status::state::AppState;

@@ -1,5 +1,5 @@
 //! `cdob`: the communication disturbance observer at the master, with echo re-basing
-//! ([`control_core::compensation`]), plus a slave-side servo.
+//! ([`control_core::cdob`]), plus a slave-side servo.
 //!
 //! The **master** runs the [`Cdob`] on the slave references it sends, evaluates the law with
 //! the *compensated* slave position and velocity (the force stays delayed), computes both
@@ -18,7 +18,7 @@
 
 use control_core::DesignError;
 use control_core::bilateral::{Role, SideState};
-use control_core::compensation::{Cdob, EchoedState};
+use control_core::cdob::{Cdob, EchoedState};
 use nalgebra::SVector;
 use protocol::{Sample, SlaveReference};
 use serde::{Deserialize, Serialize};

@@ -9,7 +9,7 @@
 //! uncompensated law, so a method implements only the stages it changes.
 //!
 //! **Adding a method** is one module implementing [`stage::DelayCompensation`] (with its parameters,
-//! `Params`, and `build`) and one line in the [`methods!`] registration below; the
+//! `Params`, and `build`) and one line in the `methods!` registration below; the
 //! configuration (`method = "…"` in a scenario's `[compensation]`), the name, `from_name` and
 //! the dispatch follow from that line. The test-only `passthrough` method shows it.
 //!

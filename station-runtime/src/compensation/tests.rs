@@ -3,8 +3,8 @@
 use std::collections::VecDeque;
 
 use control_core::pipeline::Instrument;
-use plant::device::simulated_devices;
 use plant::rig::{RigConfig, RigEnvironment};
+use plant::simulated_device::simulated_devices;
 
 use control_core::SamplePeriod;
 use control_core::bilateral::Role;

@@ -1,4 +1,4 @@
-//! Recordings from every reachable station, fetched over Zenoh (`protocol::recordings` has the
+//! Recordings from every reachable station, fetched over Zenoh (`protocol::recordings_api` has the
 //! contract; stations answer it with `recording::serve`). The service keeps no recordings of
 //! its own and needs no access to any station's disk.
 //!
@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use protocol::keyexpr::{PREFIX, StationKey, Stream};
-use protocol::recordings::{
+use protocol::recordings_api::{
     MAX_DOCUMENT_BYTES, RecordingEntry, RecordingFault, RecordingIndex, RecordingInfo,
     RecordingName, RecordingRequest,
 };
@@ -379,7 +379,7 @@ impl RecordingsClient {
         self.one(
             id,
             &RecordingRequest::Chunk(id.name.clone(), index),
-            protocol::recordings::CHUNK_BYTES as usize,
+            protocol::recordings_api::CHUNK_BYTES as usize,
         )
         .await
     }

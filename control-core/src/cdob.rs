@@ -50,7 +50,7 @@
 use nalgebra::SVector;
 
 use crate::error::{DesignError, positive};
-use crate::timing::SamplePeriod;
+use crate::period::SamplePeriod;
 
 /// The nominal state after one reference was applied.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -43,8 +43,8 @@ pub struct DirectionReport {
     pub reordered: u64,
     /// Frames handed over.
     pub delivered: u64,
-    /// Datagrams dropped because the direction held [`MAX_HELD_BYTES_PER_DIRECTION`] (or the
-    /// relay [`MAX_HELD_BYTES`]) already: a consumer slower than its producer.
+    /// Datagrams dropped because the direction held [`crate::budget::MAX_HELD_BYTES_PER_DIRECTION`] (or the
+    /// relay [`crate::budget::MAX_HELD_BYTES`]) already: a consumer slower than its producer.
     pub dropped_full: u64,
     /// How late frames left after their release time: the relay's own delay error (µs).
     pub release_error_p50_us: f64,

@@ -5,10 +5,10 @@
 
 use control_core::device::{Device, SimulatedTruth};
 
-use crate::actuator::SimulatedActuator;
 use crate::ehts_load::EhtsLoad;
 use crate::environment::{Environment, VirtualOperator};
 use crate::rig::TipEnvironment;
+use crate::simulated_actuator::SimulatedActuator;
 
 /// Table 4.3's master linear motor held by a virtual operator.
 #[derive(Debug, Clone)]
