@@ -437,6 +437,22 @@ impl Running {
         self.wait()
     }
 
+    /// Asks both to stop at once (SIGINT to each, then waits for each): two paired stations
+    /// end together, so neither runs on without its peer while the other finishes (a station
+    /// holds on the watchdog, 20 ms, once its peer is silent).
+    ///
+    /// # Panics
+    /// If either cannot be signalled or waited for.
+    #[must_use]
+    pub fn interrupt_both_and_wait(
+        a: Self,
+        b: Self,
+    ) -> (std::process::Output, std::process::Output) {
+        a.signal(nix::sys::signal::Signal::SIGINT);
+        b.signal(nix::sys::signal::Signal::SIGINT);
+        (a.wait(), b.wait())
+    }
+
     /// The first line it prints on stdout (waits for it), e.g. a service saying it is up;
     /// the rest of its stdout is then no longer collected.
     ///

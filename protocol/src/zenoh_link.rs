@@ -336,7 +336,8 @@ pub struct ZenohLink {
     commands: Arc<FrameQueue>,
     /// Undeclared first when the link drops ([`Drop`] below).
     subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
-    _token: zenoh::liveliness::LivelinessToken,
+    /// Undeclared first when the link drops: the peer learns at once that this station left.
+    token: Option<zenoh::liveliness::LivelinessToken>,
 }
 
 impl std::fmt::Debug for ZenohLink {
@@ -415,7 +416,7 @@ impl ZenohLink {
             controls,
             commands,
             subscribers: vec![sample_sub, control_sub, command_sub],
-            _token: token,
+            token: Some(token),
         })
     }
 
@@ -493,6 +494,9 @@ const CLOSE_LINGER: Duration = Duration::from_millis(50);
 /// `deploy/live-trial.sh` ended with that line as the master closed).
 impl Drop for ZenohLink {
     fn drop(&mut self) {
+        // The token first: the peer learns at once that this station left (its watchdog
+        // would otherwise expire over the linger while this station sends nothing).
+        self.token = None;
         self.subscribers.clear();
         std::thread::sleep(CLOSE_LINGER);
     }

@@ -373,9 +373,9 @@ impl Drill {
     /// everything the checks need.
     fn finish(mut self, seconds: f64) -> Finished {
         std::thread::sleep(Duration::from_secs_f64(seconds));
-        let (m, s) = (
-            self.master.take().unwrap().interrupt_and_wait(),
-            self.slave.take().unwrap().interrupt_and_wait(),
+        let (m, s) = Running::interrupt_both_and_wait(
+            self.master.take().unwrap(),
+            self.slave.take().unwrap(),
         );
         let seen = self.watch.take().unwrap().stop();
         let (m, s) = (summary("master", &m), summary("slave", &s));

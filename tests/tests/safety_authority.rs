@@ -135,7 +135,7 @@ fn stop_is_open_and_crosses_the_link_and_only_the_operator_resumes() {
         .arg(format!("{},{}", pair.slave_endpoint, pair.master_endpoint))
         .output()
         .expect("python3 with eclipse-zenoh and prometheus-client");
-    let (m, s) = (master.interrupt_and_wait(), slave.interrupt_and_wait());
+    let (m, s) = Running::interrupt_both_and_wait(master, slave);
     let _ = web.interrupt_and_wait();
     assert!(
         checks.status.success(),
@@ -445,7 +445,7 @@ fn an_e_stopped_station_killed_and_restarted_comes_up_faulted() {
     for role in ["slave", "master"] {
         watch.wait(role, "engaged again", Duration::from_secs(10), &engaged);
     }
-    let (m, s) = (master.interrupt_and_wait(), slave.interrupt_and_wait());
+    let (m, s) = Running::interrupt_both_and_wait(master, slave);
     let (_m, s) = (summary("master", &m), summary("slave", &s));
     assert_eq!(s["state"], "engaged", "{s}");
     // The restarted slave's recording: faulted (e_stop) from its first period, then idle,

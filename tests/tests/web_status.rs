@@ -155,8 +155,7 @@ fn web_status_discovers_a_live_pair_and_serves_every_endpoint() {
         trial_start.elapsed().as_secs_f64()
     );
     // The master first: a slave stopped first would see its peer vanish and hold.
-    let m_out = master.interrupt_and_wait();
-    let s_out = slave.interrupt_and_wait();
+    let (m_out, s_out) = Running::interrupt_both_and_wait(master, slave);
     let (m, s) = (summary("master", &m_out), summary("slave", &s_out));
     web.signal(nix::sys::signal::Signal::SIGTERM);
     let web_exit = web.wait().status;
