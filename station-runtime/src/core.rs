@@ -124,6 +124,41 @@ pub struct RemoteSeen {
 /// Send times kept to turn echoes into round trips: 0.82 s at 10 kHz.
 const SENT_HISTORY: usize = 8192;
 
+/// What the sense stage measured.
+#[derive(Debug, Clone, Copy)]
+struct Sensed {
+    measured_period_s: f64,
+    position_m: f64,
+    local: SideState<1>,
+}
+
+/// The remote state as received and as the law uses it.
+#[derive(Debug, Clone, Copy)]
+struct RemoteState {
+    received: SideState<1>,
+    used: SideState<1>,
+    round_trip_ticks: Option<u32>,
+}
+
+/// What the law stage commands: this station's acceleration reference and, at a `cdob`
+/// master, the slave's.
+#[derive(Debug, Clone, Copy)]
+struct LawOut {
+    local_m_s2: f64,
+    slave_m_s2: Option<f64>,
+}
+
+/// What the supervise stage decided.
+#[derive(Debug, Clone, Copy)]
+struct Supervised {
+    state: SafetyState,
+    applies_law: bool,
+    acceleration_m_s2: f64,
+    current_a: f64,
+    passivity: TdpaOutput,
+    data_age_s: Option<f64>,
+}
+
 /// One station: its device, observers, law, compensator and supervisor.
 #[derive(Debug)]
 pub struct StationCore<D> {
@@ -356,71 +391,123 @@ impl<D: Device> StationCore<D> {
     /// last period (if any; or `None` after handing every arrival to [`StationCore::receive`])
     /// and the e-stop flag.
     pub fn step(&mut self, now_s: f64, arrived: Option<&Sample>, e_stop: bool) -> PeriodOutput {
-        // 1. Sense, over the period measured since the last one (a late period is longer; a
-        // simulated device integrates its plant over it, the observers too).
+        let sensed = self.sense(now_s);
+        self.remote_stage(now_s, arrived, &sensed.local);
+        let remote = self.compensate(&sensed.local);
+        let law = self.law_stage(now_s, &sensed.local, &remote.used);
+        let supervised = self.supervise(now_s, e_stop, &sensed, &remote, law.local_m_s2);
+        let current_a = self.actuate(supervised.current_a);
+        self.emit(now_s, &sensed, remote, law, supervised, current_a)
+    }
+
+    /// 1. Sense, over the period measured since the last one (a late period is longer; a
+    /// simulated device integrates its plant over it, the observers too).
+    fn sense(&mut self, now_s: f64) -> Sensed {
         let measured_period_s = self.last_now_s.map_or(f64::NAN, |t| now_s - t);
         self.last_now_s = Some(now_s);
         self.device.elapse(measured_period_s);
-        let q = self.device.read_position_m();
-        let local = self.side.sense(q, measured_period_s);
-        // 2. Newest remote sample (stale and duplicate sequence numbers are ignored).
+        let position_m = self.device.read_position_m();
+        let local = self.side.sense(position_m, measured_period_s);
+        Sensed {
+            measured_period_s,
+            position_m,
+            local,
+        }
+    }
+
+    /// 2. Remote: the newest sample (stale and duplicate sequence numbers are ignored), then
+    /// the method's own stage on this period's state (a `cdob` slave plays a reference out of
+    /// its jitter buffer).
+    fn remote_stage(&mut self, now_s: f64, arrived: Option<&Sample>, local: &SideState<1>) {
         if let Some(s) = arrived {
             self.receive(now_s, s);
         }
-        // 3. The method's own stage on this period's state (a `cdob` slave plays a reference
-        // out of its jitter buffer).
         self.method.remote(&RemoteStage {
-            local: &local,
+            local,
             state: self.supervisor.state(),
             hold: &self.hold,
         });
-        // 4. Compensate: the remote state the law uses.
-        let received = self.received().unwrap_or(local);
-        let mut remote_used = received;
-        let mut cdob_round_trip_ticks = None;
+    }
+
+    /// 3. Compensate: the remote state the law uses (this station's own when nothing arrived
+    /// yet).
+    fn compensate(&mut self, local: &SideState<1>) -> RemoteState {
+        let received = self.received().unwrap_or(*local);
+        let mut remote = RemoteState {
+            received,
+            used: received,
+            round_trip_ticks: None,
+        };
         if let Some(r) = self.remote
             && let Some(c) = self.method.compensate(&received, &r.sample)
         {
-            remote_used = c.remote;
-            cdob_round_trip_ticks = c.round_trip_ticks;
+            remote.used = c.remote;
+            remote.round_trip_ticks = c.round_trip_ticks;
         }
-        // 5. The law, with the alignment ramp (0 → 1 while aligning), or the method's.
+        remote
+    }
+
+    /// 4. The law, with the alignment ramp (0 → 1 while aligning), or the method's.
+    fn law_stage(
+        &mut self,
+        now_s: f64,
+        local: &SideState<1>,
+        remote_used: &SideState<1>,
+    ) -> LawOut {
         let ramp = self.supervisor.ramp(now_s);
         let choice = self.method.law(&LawStage {
             role: self.role,
-            local: &local,
+            local,
             remote: self.remote.as_ref().map(|r| &r.sample),
             ramp,
             law: &self.law,
             hold: &self.hold,
         });
-        let (a_local, a_slave) = match choice {
+        let (local_m_s2, slave_m_s2) = match choice {
             LawChoice::Replaced(a) => (a, None),
             LawChoice::FourChannel { slave_reference } => {
-                self.bilateral(&local, &remote_used, ramp, slave_reference)
+                self.bilateral(local, remote_used, ramp, slave_reference)
             }
         };
-        // 6. Supervise: the prospective command, checked by the supervisor.
+        LawOut {
+            local_m_s2,
+            slave_m_s2,
+        }
+    }
+
+    /// 5. Supervise: the passivity observer on this port, the receiver's envelope, and the
+    /// supervisor on the prospective command; outside `Aligning`/`Engaged` the hold replaces
+    /// the law.
+    fn supervise(
+        &mut self,
+        now_s: f64,
+        e_stop: bool,
+        sensed: &Sensed,
+        remote: &RemoteState,
+        law_m_s2: f64,
+    ) -> Supervised {
+        let (q, local) = (sensed.position_m, &sensed.local);
         let limited_force_n = match self.role {
             Role::Slave => local.force_n[0],
             Role::Master => 0.0,
         };
-        // 6a. The passivity observer on this port, integrating over the measured period (a late
-        // period carries more energy); its controller damps while the law runs.
+        // The passivity observer integrates over the measured period (a late period carries
+        // more energy); its controller damps while the law runs.
         let passivity = self.tdpa.step(
             local.force_n[0],
             local.velocity_m_s[0],
             self.remote
                 .and_then(|r| r.sample.energy_j)
                 .map(|e| first(&e)),
-            measured_period_s,
+            sensed.measured_period_s,
         );
-        let a_local = a_local + passivity.force_n / self.side.nominal().inertia_kg;
+        let a_local = law_m_s2 + passivity.force_n / self.side.nominal().inertia_kg;
         let mut a_applied = a_local;
         let mut current = self.side.actuate(a_local);
         let remote_out_of_envelope = !self.remote_in_envelope();
         if remote_out_of_envelope
-            || (self.role == Role::Master && received.force_n[0] != self.received_force_raw())
+            || (self.role == Role::Master
+                && remote.received.force_n[0] != self.received_force_raw())
         {
             self.envelope_violations += 1;
         }
@@ -439,15 +526,15 @@ impl<D: Device> StationCore<D> {
             current_ref_a: current,
             e_stop,
         });
-        // 6b. Entering `Aligning` (the supervisor decides it in `update`, so after this
-        // period's law was computed): capture the offset the ramp pulls out from the next period
-        // on, restart the wave channel where the devices are (a held wave integrated into the
+        // Entering `Aligning` (the supervisor decides it in `update`, so after this period's
+        // law was computed): capture the offset the ramp pulls out from the next period on,
+        // restart the method's channel where the devices are (a held wave integrated into the
         // slave's commanded position all through the hold), and hold for this one period, whose
         // law had neither.
         let entering_alignment =
             state == SafetyState::Aligning && self.last_state != SafetyState::Aligning;
         if entering_alignment {
-            self.align_offset_m = self.differential_m(&local, &remote_used);
+            self.align_offset_m = self.differential_m(local, &remote.used);
             self.method.on_alignment();
         }
         let applies_law = state_applies_remote(state) && !entering_alignment;
@@ -466,46 +553,69 @@ impl<D: Device> StationCore<D> {
             current = self.side.actuate(a_hold);
         }
         self.last_state = state;
-        // 7. Actuate: never a non-finite or out-of-rating current; at a master, never more than its
-        // force limit.
+        Supervised {
+            state,
+            applies_law,
+            acceleration_m_s2: a_applied,
+            current_a: current,
+            passivity,
+            data_age_s,
+        }
+    }
+
+    /// 6. Actuate: never a non-finite or out-of-rating current; at a master, never more than
+    /// its force limit. Returns the current written.
+    fn actuate(&mut self, current_a: f64) -> f64 {
         let mut max = self.device.max_current_a();
         if self.role == Role::Master
             && let Some(limit_n) = self.supervisor.limits().master_force_limit_n
         {
             max = max.min(limit_n / self.side.nominal().force_constant_n_per_a.abs());
         }
-        let current = if current.is_finite() {
-            current.clamp(-max, max)
+        let current = if current_a.is_finite() {
+            current_a.clamp(-max, max)
         } else {
             0.0
         };
         self.side.applied_current_a(current);
         self.device.write_current_a(current);
-        // 8. Emit: the sample for the peer, with the method's fields.
-        let fields = self.method.outgoing(a_slave, &mut self.seq);
-        let sample = self.outgoing(now_s, &local, fields, state);
+        current
+    }
+
+    /// 7. Emit: the sample for the peer, with the method's fields, and the period's output.
+    fn emit(
+        &mut self,
+        now_s: f64,
+        sensed: &Sensed,
+        remote: RemoteState,
+        law: LawOut,
+        supervised: Supervised,
+        current_a: f64,
+    ) -> PeriodOutput {
+        let fields = self.method.outgoing(law.slave_m_s2, &mut self.seq);
+        let sample = self.outgoing(now_s, &sensed.local, fields, supervised.state);
         self.sent_at_s[sample.seq as usize % SENT_HISTORY] = (sample.seq, now_s);
         self.last_sent_seq = Some(sample.seq);
         if !self.method.owns_sequence() {
             self.seq = self.seq.wrapping_add(1);
         }
-        self.method.period_end(applies_law);
+        self.method.period_end(supervised.applies_law);
         PeriodOutput {
             sample,
-            current_a: current,
-            state,
-            local,
-            remote_used,
-            acceleration_ref_m_s2: a_applied,
+            current_a,
+            state: supervised.state,
+            local: sensed.local,
+            remote_used: remote.used,
+            acceleration_ref_m_s2: supervised.acceleration_m_s2,
             remote: self.remote.map(|r| RemoteSeen {
                 seq: r.sample.seq,
                 position_m: first(&r.sample.position),
                 age_s: now_s - r.arrival_s,
             }),
             rtt_s: self.rtt_s,
-            data_age_s,
-            cdob_round_trip_ticks,
-            passivity,
+            data_age_s: supervised.data_age_s,
+            cdob_round_trip_ticks: remote.round_trip_ticks,
+            passivity: supervised.passivity,
         }
     }
 
