@@ -46,14 +46,36 @@ use crate::control::AccelerationControl;
 use crate::error::{DesignError, finite, non_negative, positive};
 use crate::observer::{COULOMB_COMPENSATION_BAND_M_S, DisturbanceObserver};
 
-/// Which side of the bilateral pair a station is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// Which side of the bilateral pair a station is: the one type for the control law, the wire
+/// (`protocol` re-encodes nothing: its `Role` is this one) and the key expressions.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Role {
     /// The device the operator holds.
     Master,
     /// The device that touches the environment.
     Slave,
+}
+
+impl Role {
+    /// `master` or `slave` (the key-expression segment, the logs' `station`).
+    #[must_use]
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Role::Master => "master",
+            Role::Slave => "slave",
+        }
+    }
+
+    /// The other side.
+    #[must_use]
+    pub fn peer(self) -> Role {
+        match self {
+            Role::Master => Role::Slave,
+            Role::Slave => Role::Master,
+        }
+    }
 }
 
 /// One side's state in task coordinates.

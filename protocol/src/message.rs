@@ -53,36 +53,7 @@ impl MessageKind {
     }
 }
 
-/// Which side of a pair a station is.
-#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Role {
-    /// The operator's device.
-    Master,
-    /// The device at the patient.
-    Slave,
-}
-
-impl Role {
-    /// The key-expression segment: `master` or `slave`.
-    #[must_use]
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Role::Master => "master",
-            Role::Slave => "slave",
-        }
-    }
-
-    /// The other side.
-    #[must_use]
-    pub fn peer(self) -> Role {
-        match self {
-            Role::Master => Role::Slave,
-            Role::Slave => Role::Master,
-        }
-    }
-}
+pub use control_core::bilateral::Role;
 
 /// Up to [`MAX_DOF`] values, one per axis, stored inline (no allocation).
 #[derive(Clone, Copy, PartialEq)]

@@ -400,7 +400,7 @@ impl<D: Device> StationCore<D> {
         self.emit(now_s, &sensed, remote, law, supervised, current_a)
     }
 
-    /// 1. Sense, over the period measured since the last one (a late period is longer; a
+    /// Stage 1, sense, over the period measured since the last one (a late period is longer; a
     /// simulated device integrates its plant over it, the observers too).
     fn sense(&mut self, now_s: f64) -> Sensed {
         let measured_period_s = self.last_now_s.map_or(f64::NAN, |t| now_s - t);
@@ -415,7 +415,7 @@ impl<D: Device> StationCore<D> {
         }
     }
 
-    /// 2. Remote: the newest sample (stale and duplicate sequence numbers are ignored), then
+    /// Stage 2, remote: the newest sample (stale and duplicate sequence numbers are ignored), then
     /// the method's own stage on this period's state (a `cdob` slave plays a reference out of
     /// its jitter buffer).
     fn remote_stage(&mut self, now_s: f64, arrived: Option<&Sample>, local: &SideState<1>) {
@@ -429,7 +429,7 @@ impl<D: Device> StationCore<D> {
         });
     }
 
-    /// 3. Compensate: the remote state the law uses (this station's own when nothing arrived
+    /// Stage 3, compensate: the remote state the law uses (this station's own when nothing arrived
     /// yet).
     fn compensate(&mut self, local: &SideState<1>) -> RemoteState {
         let received = self.received().unwrap_or(*local);
@@ -447,7 +447,7 @@ impl<D: Device> StationCore<D> {
         remote
     }
 
-    /// 4. The law, with the alignment ramp (0 → 1 while aligning), or the method's.
+    /// Stage 4, the law, with the alignment ramp (0 → 1 while aligning), or the method's.
     fn law_stage(
         &mut self,
         now_s: f64,
@@ -475,7 +475,7 @@ impl<D: Device> StationCore<D> {
         }
     }
 
-    /// 5. Supervise: the passivity observer on this port, the receiver's envelope, and the
+    /// Stage 5, supervise: the passivity observer on this port, the receiver's envelope, and the
     /// supervisor on the prospective command; outside `Aligning`/`Engaged` the hold replaces
     /// the law.
     fn supervise(
@@ -563,7 +563,7 @@ impl<D: Device> StationCore<D> {
         }
     }
 
-    /// 6. Actuate: never a non-finite or out-of-rating current; at a master, never more than
+    /// Stage 6, actuate: never a non-finite or out-of-rating current; at a master, never more than
     /// its force limit. Returns the current written.
     fn actuate(&mut self, current_a: f64) -> f64 {
         let mut max = self.device.max_current_a();
@@ -582,7 +582,7 @@ impl<D: Device> StationCore<D> {
         current
     }
 
-    /// 7. Emit: the sample for the peer, with the method's fields, and the period's output.
+    /// Stage 7, emit: the sample for the peer, with the method's fields, and the period's output.
     fn emit(
         &mut self,
         now_s: f64,

@@ -436,7 +436,7 @@ fn pump<L: Link, S: Supervision>(
         mut outgoing,
         mut incoming,
     } = rings;
-    let name = role_name(role);
+    let name = role.as_str();
     let start = Instant::now();
     let mut handshake = Handshake::new(hello);
     let mut tracker = SequenceTracker::new(jump_bound);
@@ -832,7 +832,7 @@ impl Monitor {
     /// transition logs go on.
     fn recording_failed(&mut self, e: &recording::RecordingError) {
         if let Some(w) = self.writer.take() {
-            tracing::error!(station = role_name(self.role), file = %w.path().display(),
+            tracing::error!(station = self.role.as_str(), file = %w.path().display(),
                 error = %e, "recording failed: holding the station");
             self.failed = Some((w.path().to_owned(), e.to_string(), w.counts().periods));
         }
@@ -873,7 +873,7 @@ impl Monitor {
                 to: r.state,
                 reason: r.reason,
             };
-            let station = role_name(self.role);
+            let station = self.role.as_str();
             if r.reason.is_some() {
                 tracing::warn!(
                     station,
@@ -949,7 +949,7 @@ impl Monitor {
         let status = StationStatus {
             schema: protocol::status::STATUS_SCHEMA,
             trial: self.trial.clone(),
-            role: wire_role(self.role),
+            role: self.role,
             state: last.state.into(),
             fault: last.reason.map(str::to_owned),
             time_ns: last.time_ns,
@@ -1175,12 +1175,8 @@ where
     };
     let command_key = protocol::keyexpr::TrialName::new(&options.trial)
         .map(|t| {
-            protocol::keyexpr::StationKey::new(
-                t,
-                wire_role(role),
-                protocol::keyexpr::Stream::Command,
-            )
-            .to_string()
+            protocol::keyexpr::StationKey::new(t, role, protocol::keyexpr::Stream::Command)
+                .to_string()
         })
         .map_err(|e| LiveError::Link(format!("trial name: {e}")))?;
     let (commands_tx, commands_rx) = mpsc::sync_channel::<CommandEvent>(COMMAND_LOG_CAPACITY);
@@ -1222,12 +1218,12 @@ where
     let link_thread = {
         let shared = shared.clone();
         std::thread::Builder::new()
-            .name(format!("{}-link", role_name(role)))
+            .name(format!("{}-link", role.as_str()))
             .spawn(move || {
                 if io_fifo > 0
                     && let Err(why) = crate::rt::set_current_thread_fifo(io_fifo)
                 {
-                    tracing::warn!(station = role_name(role), why = %why, "link thread: real-time setting not applied");
+                    tracing::warn!(station = role.as_str(), why = %why, "link thread: real-time setting not applied");
                 }
                 match open_link() {
                 Ok((link, supervision)) => {
@@ -1303,7 +1299,7 @@ where
         recording_failed_at: None,
     };
     let spec = RunSpec {
-        name: role_name(role).into(),
+        name: role.as_str().into(),
         realtime: options.realtime.clone(),
         max_periods: Some((options.seconds * options.realtime.rate_hz).round() as u64),
         ring_capacity: RECORD_RING_CAPACITY,
@@ -1324,7 +1320,7 @@ where
     for o in &outcomes {
         if let Err(why) = &o.result {
             tracing::warn!(
-                station = role_name(role),
+                station = role.as_str(),
                 setting = o.setting,
                 why = %why,
                 "real-time setting not applied"
@@ -1344,7 +1340,7 @@ where
         (None, None) => (None, 0),
     };
     Ok(LiveSummary {
-        role: role_name(role),
+        role: role.as_str(),
         timing: TimingSummary::from(&timing),
         state: last.0,
         reason: last.1,
@@ -1373,24 +1369,6 @@ where
     })
 }
 
-/// `master` or `slave`.
-#[must_use]
-pub fn role_name(role: Role) -> &'static str {
-    match role {
-        Role::Master => "master",
-        Role::Slave => "slave",
-    }
-}
-
-/// The wire protocol's name for a control role (the two crates cannot see each other).
-#[must_use]
-pub fn wire_role(role: Role) -> protocol::Role {
-    match role {
-        Role::Master => protocol::Role::Master,
-        Role::Slave => protocol::Role::Slave,
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1409,7 +1387,7 @@ mod tests {
 
     fn hello(role: Role, digest: u64) -> Hello {
         Hello {
-            role: wire_role(role),
+            role,
             dof: 1,
             rate_hz: 10_000,
             alpha: 1.0,
@@ -1675,7 +1653,7 @@ mod tests {
                 polls: 0,
                 commands,
                 key: protocol::operator::OperatorKey::read_or_create(key_file).unwrap(),
-                station_key: format!("telehaptic/memory/{}/command", role_name(role)),
+                station_key: format!("telehaptic/memory/{}/command", role.as_str()),
                 operator_queue: queue.clone(),
                 forge_next: false,
                 held_sample: None,

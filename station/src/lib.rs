@@ -28,9 +28,7 @@ use palpation_station::{PalpationSummary, PalpationTrial};
 use sim::scenario::Scenario;
 use sim::simulated_cores;
 use station_runtime::handshake::params_digest;
-use station_runtime::live::{
-    LiveOptions, LiveSummary, RecordingTarget, role_name, run_live, wire_role,
-};
+use station_runtime::live::{LiveOptions, LiveSummary, RecordingTarget, run_live};
 use station_runtime::periodic::StopRequest;
 use station_runtime::rt::RealtimeConfig;
 
@@ -414,7 +412,7 @@ fn new_recording(
     let path = dir.join(format!(
         "{}-{}-{}.mcap",
         args.trial,
-        role_name(role),
+        role.as_str(),
         wall_ns / 1_000_000
     ));
     let text = |v: &dyn std::fmt::Debug| format!("{v:#?}");
@@ -426,7 +424,7 @@ fn new_recording(
     };
     let mut trial_entries = entries(&[
         ("name", args.trial.clone()),
-        ("role", role_name(role).to_owned()),
+        ("role", role.as_str().to_owned()),
     ]);
     trial_entries.extend(entries(trial));
     let metadata = BTreeMap::from([
@@ -498,10 +496,10 @@ pub fn run_station(role: Role, args: &StationArgs) -> Result<LiveSummary> {
         .unwrap_or_else(|| config.recording.dir.clone());
     std::fs::create_dir_all(&state_dir)
         .with_context(|| format!("creating {}", state_dir.display()))?;
-    let latch_path = station_runtime::latch::path_in(&state_dir, role_name(role));
+    let latch_path = station_runtime::latch::path_in(&state_dir, role.as_str());
     if let Some(reason) = station_runtime::latch::load(&latch_path)? {
         tracing::warn!(
-            station = role_name(role),
+            station = role.as_str(),
             reason = reason.as_str(),
             latch = %latch_path.display(),
             "a latched fault persists from an earlier run: starting faulted; the operator's \
@@ -512,7 +510,7 @@ pub fn run_station(role: Role, args: &StationArgs) -> Result<LiveSummary> {
     }
     let scaling = master.scaling();
     let hello = Hello {
-        role: wire_role(role),
+        role,
         dof: 1,
         rate_hz: config.realtime.rate_hz.round() as u32,
         alpha: scaling.alpha,
@@ -528,13 +526,13 @@ pub fn run_station(role: Role, args: &StationArgs) -> Result<LiveSummary> {
         .and_then(|r| r.path.parent().map(std::path::Path::to_path_buf));
     let (serve_key, serve_limits) = recordings_serving(&config)?;
     let open = move || {
-        let link = ZenohLink::open(&zenoh, &trial, wire_role(role))
-            .map_err(|e| format!("zenoh session: {e}"))?;
+        let link =
+            ZenohLink::open(&zenoh, &trial, role).map_err(|e| format!("zenoh session: {e}"))?;
         let recordings = match served_dir {
             Some(dir) => Some(RecordingsServer::start(
                 link.session(),
                 &trial,
-                wire_role(role),
+                role,
                 &dir,
                 serve_key.clone(),
                 serve_limits,
@@ -548,7 +546,7 @@ pub fn run_station(role: Role, args: &StationArgs) -> Result<LiveSummary> {
         Ok((link, services))
     };
     tracing::info!(
-        station = role_name(role),
+        station = role.as_str(),
         trial = %args.trial,
         compensation = scenario.compensation.name(),
         impairment = %scenario.impairment,
@@ -625,18 +623,12 @@ pub fn run_palpation(
     // before anyone could ask.)
     let _served = match recording.as_ref().and_then(|r| r.path.parent()) {
         Some(dir) if !virtual_time => {
-            let link = ZenohLink::open(&config.zenoh_for(role), &trial_name, wire_role(role))
+            let link = ZenohLink::open(&config.zenoh_for(role), &trial_name, role)
                 .context("opening Zenoh to serve the recordings")?;
             let (key, limits) = recordings_serving(&config)?;
-            let server = RecordingsServer::start(
-                link.session(),
-                &trial_name,
-                wire_role(role),
-                dir,
-                key,
-                limits,
-            )
-            .map_err(anyhow::Error::msg)?;
+            let server =
+                RecordingsServer::start(link.session(), &trial_name, role, dir, key, limits)
+                    .map_err(anyhow::Error::msg)?;
             Some((link, server))
         }
         _ => None,
