@@ -1,15 +1,15 @@
 //! Delay compensation, one module per method, each owning its state at both stations.
 //!
-//! A method sits in the station's period at fixed stages ([`crate::core`] module docs): it sees
-//! every arriving sample ([`stage::DelayCompensation::receive`]), prepares the period from the local
-//! state ([`stage::DelayCompensation::remote`]), may replace the remote state the law uses
-//! ([`stage::DelayCompensation::compensate`]), may replace the 4-channel law's structure at either
-//! station ([`stage::DelayCompensation::law`]), writes the wire fields it owns into the outgoing
-//! sample ([`stage::DelayCompensation::outgoing`]) and resets with a new session. The defaults are the
-//! uncompensated law, so a method implements only the stages it changes.
+//! A method sits in the station's period at fixed stages ([`crate::core`] module docs): it
+//! sees every arriving sample ([`stage::DelayCompensation::receive`]), prepares the period from
+//! the local state ([`stage::DelayCompensation::remote`]), may replace the remote state the law
+//! uses ([`stage::DelayCompensation::compensate`]), may replace the 4-channel law's structure at
+//! either station ([`stage::DelayCompensation::law`]), writes the wire fields it owns into the
+//! outgoing sample ([`stage::DelayCompensation::outgoing`]) and resets with a new session. The
+//! defaults are the uncompensated law, so a method implements only the stages it changes.
 //!
-//! **Adding a method** is one module implementing [`stage::DelayCompensation`] (with its parameters,
-//! `Params`, and `build`) and one line in the `methods!` registration below; the
+//! **Adding a method** is one module implementing [`stage::DelayCompensation`] (with its
+//! parameters, `Params`, and `build`) and one line in the `methods!` registration below; the
 //! configuration (`method = "…"` in a scenario's `[compensation]`), the name, `from_name` and
 //! the dispatch follow from that line. The test-only `passthrough` method shows it.
 //!
