@@ -1,12 +1,19 @@
 //! A global allocator that counts every allocation and reallocation, so a test can prove a
 //! code path allocates nothing. Install it in the test binary:
 //!
-//! ```ignore
+//! ```
 //! #[global_allocator]
 //! static GLOBAL: alloc_counter::Counting = alloc_counter::Counting;
+//!
+//! fn main() {
+//!     let before = alloc_counter::allocations();
+//!     let v: Vec<u8> = Vec::with_capacity(16);
+//!     assert_eq!(alloc_counter::allocations() - before, 1);
+//!     drop(v);
+//! }
 //! ```
 //!
-//! and compare [`allocations`] before and after the path. The count is per thread: what the
+//! That is: compare [`allocations`] before and after the path. The count is per thread: what the
 //! calling thread allocated, which is the property a control loop needs (it runs on one
 //! thread) and is immune to the test harness allocating on its own threads meanwhile (in CI,
 //! under load, libtest's main thread once allocated 4 times inside a measured window).
