@@ -390,7 +390,7 @@ fn the_checker_finds_a_planted_circle_and_ignores_comments_and_strings() {
     .unwrap();
     std::fs::write(
         src.join("m/mod.rs"),
-        "pub mod c;\nfn f() -> c::C { todo!() }\n",
+        "pub mod c;\nfn f() -> c::C { c::C }\n",
     )
     .unwrap();
     std::fs::write(src.join("m/c.rs"), "use super::{f, X};\npub struct C;\n").unwrap();
