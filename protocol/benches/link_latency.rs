@@ -1,6 +1,6 @@
 //! `link-latency`: round-trip time of a 1-DoF sample between two processes on loopback, for
-//! raw UDP (the floor), Zenoh over TCP and Zenoh over UDP, and QUIC datagrams, at 1 kHz and
-//! 10 kHz offered rate, all in one run. Run:
+//! raw UDP (the floor), the stations' own sample paths, Zenoh over TCP and Zenoh over UDP,
+//! and QUIC datagrams, at 1 kHz and 10 kHz offered rate, all in one run. Run:
 //! `cargo bench -p protocol --bench link_latency [-- --json] [--only udp,quic] [--rates 1000]`.
 //!
 //! The pinger sends encoded samples at absolute deadlines (sleeping to 60 µs before each, then
@@ -8,6 +8,12 @@
 //! sequence number, so a slow echo does not slow the offered rate. The echo process (this binary
 //! run with `--echo`) returns every frame unchanged. `zenoh-tcp-ll` is Zenoh's low-latency
 //! unicast transport (QoS off) on both sides.
+//!
+//! `default` and `wan` are the stations' own `ZenohLink` with its default sample path
+//! (`protocol::sample_path`): `default` as two stations on one host get it (the shared-memory
+//! ring), `wan` as two hosts get it (`path = "datagram"`: sealed UDP datagrams), here on
+//! loopback. Both agree on their path over Zenoh first, as stations do on pairing. The `zenoh-*`
+//! rows keep samples on Zenoh (`path = "zenoh"`).
 //!
 //! `--wait spin|block` (default `block`) is how both processes wait for a frame: `spin` polls
 //! without sleeping (the floor for raw UDP, but on two cores it starves the transports' own
@@ -22,6 +28,7 @@ use std::time::{Duration, Instant};
 
 use protocol::keyexpr::TrialName;
 use protocol::quic_link::{QuicLink, QuicListener, QuicTimeouts, ServerIdentity};
+use protocol::sample_path::{PathChoice, SamplePathConfig};
 use protocol::zenoh_link::{ZenohConfig, ZenohLink};
 use protocol::{Expect, Frame, Link, MAX_FRAME_BYTES, Message, Role, Sample, decode};
 
@@ -52,6 +59,8 @@ impl Wait {
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Transport {
     Udp,
+    Default,
+    Wan,
     ZenohTcp,
     ZenohTcpLowLatency,
     ZenohUdp,
@@ -59,8 +68,10 @@ enum Transport {
 }
 
 impl Transport {
-    const ALL: [Transport; 5] = [
+    const ALL: [Transport; 7] = [
         Transport::Udp,
+        Transport::Default,
+        Transport::Wan,
         Transport::ZenohTcp,
         Transport::ZenohTcpLowLatency,
         Transport::ZenohUdp,
@@ -70,6 +81,8 @@ impl Transport {
     fn name(self) -> &'static str {
         match self {
             Transport::Udp => "udp",
+            Transport::Default => "default",
+            Transport::Wan => "wan",
             Transport::ZenohTcp => "zenoh-tcp",
             Transport::ZenohTcpLowLatency => "zenoh-tcp-ll",
             Transport::ZenohUdp => "zenoh-udp",
@@ -141,7 +154,7 @@ impl End {
                 s.set_nonblocking(true).expect("nonblocking");
                 got.ok().and_then(|n| Frame::from_slice(&buf[..n]).ok())
             }
-            End::Zenoh(z) => z.samples().recv_timeout(timeout).ok().flatten(),
+            End::Zenoh(z) => z.recv_sample_timeout(timeout).ok().flatten(),
             End::Quic(q) => q.recv_sample_timeout(timeout).ok().flatten(),
         }
     }
@@ -154,8 +167,17 @@ fn zenoh_end(transport: Transport, port: u16, role: Role, listen: bool) -> End {
         "tcp"
     };
     let endpoint = format!("{proto}/127.0.0.1:{port}");
+    let path = match transport {
+        Transport::Default => PathChoice::Auto,
+        Transport::Wan => PathChoice::Datagram,
+        _ => PathChoice::Zenoh,
+    };
     let mut config = ZenohConfig {
         low_latency: transport == Transport::ZenohTcpLowLatency,
+        samples: SamplePathConfig {
+            path,
+            ..SamplePathConfig::default()
+        },
         ..ZenohConfig::default()
     };
     if listen {
@@ -284,6 +306,34 @@ fn run(transport: Transport, wait: Wait, rate_hz: u32, samples: usize) -> Result
         }
     }
     while end.try_recv().is_some() {}
+    // The stations' own paths: agree on one, as a pairing does, and wait until it is up.
+    if matches!(transport, Transport::Default | Transport::Wan) {
+        if let End::Zenoh(z) = &mut end {
+            z.establish_samples();
+        }
+        let path = |end: &End| match end {
+            End::Zenoh(z) => z.sample_path(),
+            _ => "",
+        };
+        let start = Instant::now();
+        while path(&end) == "zenoh" {
+            assert!(
+                start.elapsed() < Duration::from_secs(10),
+                "{}: no sample path agreed",
+                transport.name()
+            );
+            end.send(&frame(u32::MAX));
+            std::thread::sleep(Duration::from_millis(2));
+            while end.try_recv().is_some() {}
+        }
+        // More round trips, so that the echo has learned where to answer.
+        for _ in 0..50 {
+            end.send(&frame(u32::MAX));
+            std::thread::sleep(Duration::from_millis(1));
+            while end.try_recv().is_some() {}
+        }
+        eprintln!("  {}: samples on {}", transport.name(), path(&end));
+    }
     let period = Duration::from_secs_f64(1.0 / f64::from(rate_hz));
     let total = WARMUP + samples;
     let mut sent_at = vec![None; total];

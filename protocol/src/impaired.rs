@@ -166,6 +166,14 @@ impl<L: Link, C: Clock> Link for Impaired<L, C> {
         Ok(Self::pop_due(&mut self.control, self.clock.now_ns()))
     }
 
+    fn on_paired(&mut self) {
+        self.inner.on_paired();
+    }
+
+    fn sample_path(&self) -> &'static str {
+        self.inner.sample_path()
+    }
+
     fn frames_refused(&self) -> u64 {
         self.inner.frames_refused()
     }

@@ -133,6 +133,8 @@ pub enum Stream {
     Command,
     /// Clock-exchange messages.
     Clock,
+    /// The sample-path offer a station answers (`sample_path`): queried, never published.
+    Samples,
     /// Recordings, below `recordings/`; the rest of the key names the recording.
     Recordings(String),
 }
@@ -145,6 +147,7 @@ impl Stream {
             ["control"] => Ok(Self::Control),
             ["command"] => Ok(Self::Command),
             ["clock"] => Ok(Self::Clock),
+            ["samples"] => Ok(Self::Samples),
             ["recordings", rest @ ..] if !rest.is_empty() && rest.iter().all(|s| !s.is_empty()) => {
                 Ok(Self::Recordings(rest.join("/")))
             }
@@ -193,6 +196,7 @@ impl fmt::Display for StationKey {
             Stream::Control => f.write_str("control"),
             Stream::Command => f.write_str("command"),
             Stream::Clock => f.write_str("clock"),
+            Stream::Samples => f.write_str("samples"),
             Stream::Recordings(rest) => write!(f, "recordings/{rest}"),
         }
     }
@@ -241,6 +245,7 @@ mod tests {
             Stream::Control,
             Stream::Command,
             Stream::Clock,
+            Stream::Samples,
             Stream::Recordings("2026-12-13/run-1.mcap".into()),
         ] {
             let key = StationKey::new(trial.clone(), Role::Slave, stream);

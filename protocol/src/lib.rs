@@ -36,7 +36,10 @@ pub mod operator;
 #[cfg(feature = "quic")]
 pub mod quic_link;
 pub mod recordings_api;
+pub mod sample_path;
+pub mod sealed;
 pub mod sequence;
+pub mod shm_ring;
 pub mod status;
 pub mod supervision;
 #[cfg(feature = "zenoh")]

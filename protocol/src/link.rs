@@ -143,6 +143,17 @@ pub trait Link {
     /// [`LinkError`] if the link is unusable.
     fn try_recv_control(&mut self) -> Result<Option<Frame>, LinkError>;
 
+    /// The handshake paired the stations (again): a transport whose sample path depends on
+    /// the peer's identity agrees on it now (`zenoh_link`'s sealed datagrams and shared
+    /// memory). The default does nothing.
+    fn on_paired(&mut self) {}
+
+    /// The path samples go out on now, for summaries and logs (`zenoh`, `datagram`, `shm`;
+    /// `link` for a transport with one path).
+    fn sample_path(&self) -> &'static str {
+        "link"
+    }
+
     /// Frames that reached this link but could not be frames (oversized) and were never
     /// queued, since it opened; transports without such a check refuse none.
     fn frames_refused(&self) -> u64 {

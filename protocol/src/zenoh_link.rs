@@ -37,8 +37,10 @@
 //! round trip barely moves: at 1 kHz p50 200 → 191 µs and p99 602 → 566 µs; at 10 kHz p50
 //! 165 → 170 µs and p99 833 → 1 606 µs, with 31 samples lost before and none after.
 
+use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
@@ -49,6 +51,10 @@ use crate::batch::{MAX_BATCH_BYTES, MAX_BATCH_FRAMES, encode_batch};
 use crate::keyexpr::{PREFIX, StationKey, Stream, TrialName};
 use crate::link::{Frame, FrameQueue, FrameReceiver, Link, LinkError};
 use crate::message::Role;
+use crate::sample_path::{
+    ActivePath, Agreement, Offer, SampleEndpoint, SamplePathConfig, endpoint_address,
+};
+use crate::sealed::KeyExchange;
 use crate::status::StationStatus;
 use crate::supervision::Supervision;
 
@@ -110,6 +116,10 @@ pub struct ZenohConfig {
     /// is declared isolated (namespaces on one host, a lab-only cable).
     #[serde(default)]
     pub insecure_plaintext: bool,
+    /// `[zenoh.samples]`: the path samples take (shared memory, sealed datagrams or Zenoh;
+    /// [`crate::sample_path`]).
+    #[serde(default)]
+    pub samples: SamplePathConfig,
 }
 
 /// The certificates of a TLS (mutual TLS) Zenoh link, PEM files.
@@ -143,6 +153,7 @@ impl Default for ZenohConfig {
             low_latency: false,
             tls: None,
             insecure_plaintext: false,
+            samples: SamplePathConfig::default(),
         }
     }
 }
@@ -307,6 +318,28 @@ pub fn is_loopback(address: &str) -> bool {
             .is_ok_and(|ip| ip.is_loopback())
 }
 
+impl ZenohConfig {
+    /// The first endpoint of `listen` or `connect` (`key`) as a socket address.
+    fn first_address(&self, endpoints: &[String]) -> Option<SocketAddr> {
+        endpoints.iter().find_map(|e| endpoint_address(e))
+    }
+
+    /// Where the sample datagram socket binds by default: the first listen endpoint's
+    /// address (UDP beside Zenoh's TCP).
+    fn sample_listen_hint(&self) -> Option<SocketAddr> {
+        self.first_address(&self.listen)
+    }
+
+    /// Where the master sends datagrams by default: in peer mode, the first connect
+    /// endpoint's address (the slave, or the network emulator in front of it). In client mode
+    /// that is a router, not the slave: `[zenoh.samples] peer` says where.
+    fn sample_destination_hint(&self) -> Option<SocketAddr> {
+        (self.mode == "peer")
+            .then(|| self.first_address(&self.connect))
+            .flatten()
+    }
+}
+
 /// Opening Zenoh failed.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum ZenohError {
@@ -338,6 +371,43 @@ pub struct ZenohLink {
     subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
     /// Undeclared first when the link drops: the peer learns at once that this station left.
     token: Option<zenoh::liveliness::LivelinessToken>,
+    /// The sample path (shared memory, sealed datagrams), once the stations agreed on it.
+    endpoint: SampleEndpoint,
+    /// An agreement made in a Zenoh callback, for the link thread to install.
+    agreed: Arc<AgreementSlot>,
+    /// The slave's answer to the master's offer.
+    _offers: Option<zenoh::query::Queryable<()>>,
+    trial: TrialName,
+    role: Role,
+}
+
+/// Where a Zenoh callback leaves an [`Agreement`] for the link thread: a flag the link reads
+/// on every send and receive (one atomic load), and the agreement behind a lock taken only
+/// when the flag is set.
+#[derive(Debug, Default)]
+struct AgreementSlot {
+    ready: AtomicBool,
+    agreement: Mutex<Option<Agreement>>,
+}
+
+impl AgreementSlot {
+    fn put(&self, agreement: Agreement) {
+        *self
+            .agreement
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner) = Some(agreement);
+        self.ready.store(true, Ordering::Release);
+    }
+
+    fn take(&self) -> Option<Agreement> {
+        if !self.ready.swap(false, Ordering::Acquire) {
+            return None;
+        }
+        self.agreement
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .take()
+    }
 }
 
 impl std::fmt::Debug for ZenohLink {
@@ -406,6 +476,56 @@ impl ZenohLink {
             .declare_token(format!("{PREFIX}/{trial}/{}", role.as_str()))
             .wait()
             .map_err(err)?;
+        let (endpoint, warnings) = SampleEndpoint::open(
+            role,
+            &config.samples,
+            config.sample_listen_hint(),
+            config.sample_destination_hint(),
+            &format!("{trial}-{}", role.as_str()),
+        );
+        for w in warnings {
+            tracing::warn!(station = role.as_str(), "{w}");
+        }
+        let agreed = Arc::new(AgreementSlot::default());
+        // The slave answers the master's offer with its own (module docs of `sample_path`).
+        let offers = if role == Role::Slave && endpoint.offers() {
+            let (slot, template, context) = (
+                agreed.clone(),
+                endpoint
+                    .offer(&KeyExchange::new().map_err(|e| ZenohError::Session(e.to_string()))?),
+                trial.to_string(),
+            );
+            Some(
+                session
+                    .declare_queryable(key(role, Stream::Samples))
+                    .callback(move |query| {
+                        let Some(offer) = query
+                            .payload()
+                            .map(|p| p.to_bytes())
+                            .and_then(|b| Offer::from_peer(&b, Role::Master).ok())
+                        else {
+                            return;
+                        };
+                        let Ok(exchange) = KeyExchange::new() else {
+                            return;
+                        };
+                        let mine = Offer {
+                            public_key: crate::sample_path::hex_key(&exchange.public()),
+                            ..template.clone()
+                        };
+                        if let Ok(agreement) =
+                            SampleEndpoint::agree(Role::Slave, exchange, offer, context.as_bytes())
+                        {
+                            slot.put(agreement);
+                            let _ = query.reply(query.key_expr().clone(), mine.to_json()).wait();
+                        }
+                    })
+                    .wait()
+                    .map_err(err)?,
+            )
+        } else {
+            None
+        };
         Ok(Self {
             status_key: key(role, Stream::Status),
             batch: Vec::with_capacity(MAX_BATCH_BYTES),
@@ -417,7 +537,98 @@ impl ZenohLink {
             commands,
             subscribers: vec![sample_sub, control_sub, command_sub],
             token: Some(token),
+            endpoint,
+            agreed,
+            _offers: offers,
+            trial: trial.clone(),
+            role,
         })
+    }
+
+    /// The master offers its sample path to the slave (a query with its offer); the slave's
+    /// answer, when it comes, is installed on the next send or receive. Called on every
+    /// pairing ([`Link::on_paired`]); the slave answers and does nothing here.
+    pub fn establish_samples(&mut self) {
+        if self.role != Role::Master || !self.endpoint.offers() {
+            return;
+        }
+        let Ok(exchange) = KeyExchange::new() else {
+            tracing::warn!(
+                station = "master",
+                "no ephemeral key: samples stay on Zenoh"
+            );
+            return;
+        };
+        let offer = self.endpoint.offer(&exchange);
+        let exchange = Mutex::new(Some(exchange));
+        let (slot, context) = (self.agreed.clone(), self.trial.to_string());
+        let key = StationKey::new(self.trial.clone(), Role::Slave, Stream::Samples).to_string();
+        let asked = self
+            .session
+            .get(key)
+            .payload(offer.to_json())
+            .timeout(Duration::from_secs(5))
+            .callback(move |reply| {
+                let Some(offer) = reply
+                    .result()
+                    .ok()
+                    .and_then(|s| Offer::from_peer(&s.payload().to_bytes(), Role::Slave).ok())
+                else {
+                    return;
+                };
+                let Some(exchange) = exchange
+                    .lock()
+                    .unwrap_or_else(PoisonError::into_inner)
+                    .take()
+                else {
+                    return;
+                };
+                if let Ok(agreement) =
+                    SampleEndpoint::agree(Role::Master, exchange, offer, context.as_bytes())
+                {
+                    slot.put(agreement);
+                }
+            })
+            .wait();
+        if let Err(e) = asked {
+            tracing::warn!(station = "master", error = %e, "offering the sample path failed: samples stay on Zenoh");
+        }
+    }
+
+    /// Installs an agreement a callback left, and says which path samples now take.
+    fn install_agreed(&mut self) {
+        if let Some(agreement) = self.agreed.take() {
+            let (path, why) = self.endpoint.install(agreement);
+            let station = self.role.as_str();
+            match why {
+                Some(why) => tracing::warn!(station, path = path.name(), why, "sample path agreed"),
+                None if self.role == Role::Slave && path == ActivePath::Zenoh => tracing::info!(
+                    station,
+                    path = "datagram",
+                    "sample path agreed: datagrams from the master's first one on"
+                ),
+                None => tracing::info!(station, path = path.name(), "sample path agreed"),
+            }
+        }
+    }
+
+    /// Waits up to `timeout` for a sample frame on whichever path it comes: the peer's
+    /// shared-memory writes or datagrams once agreed, Zenoh's queue before. For an I/O thread
+    /// that should sleep rather than spin (the link-latency bench's echo and pinger).
+    ///
+    /// # Errors
+    /// [`LinkError`] if the link is unusable.
+    pub fn recv_sample_timeout(&mut self, timeout: Duration) -> Result<Option<Frame>, LinkError> {
+        if let Some(f) = self.try_recv_sample()? {
+            return Ok(Some(f));
+        }
+        if !self.endpoint.agreed() {
+            return self.samples.pop_timeout(timeout);
+        }
+        if let Some(f) = self.endpoint.wait(timeout) {
+            return Ok(Some(f));
+        }
+        self.try_recv_sample()
     }
 
     /// Received sample frames, for an I/O thread or task that should wait on them and leave the
@@ -457,6 +668,10 @@ impl Link for ZenohLink {
     }
 
     fn send_samples(&mut self, frames: &[Frame]) -> Result<(), LinkError> {
+        self.install_agreed();
+        if self.endpoint.send(frames)? {
+            return Ok(());
+        }
         frames.chunks(MAX_BATCH_FRAMES).try_for_each(|chunk| {
             encode_batch(chunk, &mut self.batch)?;
             self.state.put(self.batch.clone()).wait().map_err(transport)
@@ -464,7 +679,21 @@ impl Link for ZenohLink {
     }
 
     fn try_recv_sample(&mut self) -> Result<Option<Frame>, LinkError> {
+        self.install_agreed();
+        if let Some(f) = self.samples.pop()? {
+            return Ok(Some(f));
+        }
+        let samples = &self.samples;
+        self.endpoint.receive(|f| samples.deliver(f));
         self.samples.pop()
+    }
+
+    fn on_paired(&mut self) {
+        self.establish_samples();
+    }
+
+    fn sample_path(&self) -> &'static str {
+        self.endpoint.active().name()
     }
 
     fn send_control(&mut self, frame: &Frame) -> Result<(), LinkError> {
@@ -479,7 +708,10 @@ impl Link for ZenohLink {
     }
 
     fn frames_refused(&self) -> u64 {
-        self.samples.refused() + self.controls.refused() + self.commands.refused()
+        self.samples.refused()
+            + self.controls.refused()
+            + self.commands.refused()
+            + self.endpoint.refused()
     }
 }
 

@@ -233,6 +233,19 @@ pub struct LiveSummary {
     pub samples_lost: u64,
     /// Whether the run was stopped early (a signal) rather than running its `seconds`.
     pub interrupted: bool,
+    /// The path this station's samples went out on at the end ([`Link::sample_path`]:
+    /// `shm`, `datagram`, `zenoh`, or `link` for a one-path transport).
+    pub sample_path: &'static str,
+}
+
+/// The names [`Link::sample_path`] gives, by the code the link thread stores.
+const SAMPLE_PATHS: [&str; 5] = ["link", "zenoh", "datagram", "shm", "other"];
+
+fn sample_path_code(name: &str) -> u8 {
+    SAMPLE_PATHS
+        .iter()
+        .position(|p| *p == name)
+        .unwrap_or(SAMPLE_PATHS.len() - 1) as u8
 }
 
 /// A live run failed.
@@ -290,6 +303,8 @@ struct Shared {
     e_stop: AtomicBool,
     acknowledge: AtomicBool,
     stop_link: AtomicBool,
+    /// The link's sample path ([`SAMPLE_PATHS`] index), as the link thread last saw it.
+    sample_path: AtomicU8,
 }
 
 fn reject_code(r: RejectReason) -> u8 {
@@ -469,6 +484,9 @@ fn pump<L: Link, S: Supervision>(
         }
         sent += packer.send_due(now, &mut link);
         shared.sent.fetch_add(sent as u64, Ordering::Relaxed);
+        shared
+            .sample_path
+            .store(sample_path_code(link.sample_path()), Ordering::Relaxed);
         while let Ok(Some(frame)) = link.try_recv_sample() {
             match decode_into(frame.as_slice(), &Expect::ANY, &mut received) {
                 Ok(_) => {
@@ -512,6 +530,8 @@ fn pump<L: Link, S: Supervision>(
             match event {
                 Some(HandshakeEvent::Paired { session }) => {
                     tracing::info!(station = name, session, "paired with the peer");
+                    // The sample path (shared memory, sealed datagrams) is agreed per pairing.
+                    link.on_paired();
                     // A new session's sequence numbers start afresh: the only resync.
                     lost_before += tracker.lost();
                     tracker.reset();
@@ -1366,6 +1386,7 @@ where
         commands_refused: shared.commands_refused.load(Ordering::Relaxed),
         samples_lost: shared.lost.load(Ordering::Relaxed),
         interrupted: options.stop.requested(),
+        sample_path: SAMPLE_PATHS[usize::from(shared.sample_path.load(Ordering::Relaxed))],
     })
 }
 
