@@ -2,6 +2,7 @@
 
 pub mod checks;
 pub mod netem;
+pub mod twin;
 
 use std::net::TcpListener;
 use std::process::Command;

@@ -501,13 +501,17 @@ impl SampleEndpoint {
         }
     }
 
-    /// Moves what has arrived on the ring and the socket into `deliver`, one frame at a time;
-    /// returns how many. The slave starts sending datagrams once the master's first one
-    /// authenticated (and follows its newest one's source).
-    pub fn receive(&mut self, mut deliver: impl FnMut(&[u8])) -> usize {
+    /// Moves what has arrived on the ring and the socket into `deliver`, one frame at a time,
+    /// no more than `room` frames (the receiving queue's free space: a datagram is taken only
+    /// whole, so nothing is dropped for want of room); returns how many. The slave starts
+    /// sending datagrams once the master's first one authenticated (and follows its newest
+    /// one's source).
+    pub fn receive(&mut self, room: usize, mut deliver: impl FnMut(&[u8])) -> usize {
         let mut n = 0;
         if let Some(ring) = &mut self.ring {
-            while let Some(f) = ring.try_recv() {
+            while n < room
+                && let Some(f) = ring.try_recv()
+            {
                 deliver(f.as_slice());
                 n += 1;
             }
@@ -515,7 +519,7 @@ impl SampleEndpoint {
         let Some(socket) = &self.socket else {
             return n;
         };
-        loop {
+        while n + MAX_BATCH_FRAMES <= room {
             let (len, from) = match socket.recv_from(&mut self.recv_buf) {
                 Ok(got) => got,
                 Err(_) => return n,
@@ -546,6 +550,7 @@ impl SampleEndpoint {
                 Err(_) => self.refused += 1,
             }
         }
+        n
     }
 
     /// Waits up to `timeout` for something on the path the peer sends on (the ring when it
@@ -641,7 +646,7 @@ mod tests {
     fn receive_all(e: &mut SampleEndpoint) -> Vec<Vec<u8>> {
         let mut got = Vec::new();
         for _ in 0..100 {
-            e.receive(|f| got.push(f.to_vec()));
+            e.receive(64, |f| got.push(f.to_vec()));
             if !got.is_empty() {
                 break;
             }
@@ -691,7 +696,7 @@ mod tests {
             .unwrap();
         let got = receive_all(&mut s);
         std::thread::sleep(std::time::Duration::from_millis(20));
-        s.receive(|_| panic!("nothing more is a sample"));
+        s.receive(64, |_| panic!("nothing more is a sample"));
         assert_eq!(got.len(), 1);
         assert_eq!(s.refused(), 2);
         assert_eq!(

@@ -356,6 +356,9 @@ pub enum ZenohError {
     Session(String),
 }
 
+/// Received sample frames queued for the link thread: two full batches.
+const SAMPLE_QUEUE: usize = 2 * MAX_BATCH_FRAMES;
+
 /// A station's Zenoh link to its peer.
 pub struct ZenohLink {
     session: zenoh::Session,
@@ -379,7 +382,20 @@ pub struct ZenohLink {
     _offers: Option<zenoh::query::Queryable<()>>,
     trial: TrialName,
     role: Role,
+    /// Until when samples wait for the sample path after a pairing ([`SAMPLE_PATH_WAIT`]).
+    hold_until: Option<std::time::Instant>,
+    /// Set by the Zenoh sample subscriber: the peer sent samples on Zenoh (since the flag was
+    /// last cleared). A slave that agreed on datagrams and hears the master on Zenoh instead
+    /// knows the master has no datagram path, and stops waiting for one.
+    zenoh_samples: Arc<AtomicBool>,
 }
+
+/// How long after a pairing a station holds its samples back while the sample path is agreed
+/// (one query and its answer, across the network) before it falls back to Zenoh. Sent on
+/// Zenoh meanwhile, they would queue behind the TCP stream's retransmissions on a lossy link,
+/// and Zenoh drops what does not fit; held, they are never sent, so the peer does not count
+/// them lost (its count starts at the first sample it receives).
+pub const SAMPLE_PATH_WAIT: Duration = Duration::from_secs(2);
 
 /// Where a Zenoh callback leaves an [`Agreement`] for the link thread: a flag the link reads
 /// on every send and receive (one atomic load), and the agreement behind a lock taken only
@@ -448,13 +464,18 @@ impl ZenohLink {
         // VM's longest stall (100 ms, the host's CPU quota), so that a stalled link thread
         // counts a garbage flood as refused rather than dropping it unseen.
         let (samples, controls) = (
-            Arc::new(FrameQueue::new(64)),
+            Arc::new(FrameQueue::new(SAMPLE_QUEUE)),
             Arc::new(FrameQueue::new(2048)),
         );
         let (s, c) = (samples.clone(), controls.clone());
+        let zenoh_samples = Arc::new(AtomicBool::new(false));
+        let seen = zenoh_samples.clone();
         let sample_sub = session
             .declare_subscriber(key(role.peer(), Stream::State))
-            .callback(move |sample| s.deliver_batch(&sample.payload().to_bytes()))
+            .callback(move |sample| {
+                seen.store(true, Ordering::Relaxed);
+                s.deliver_batch(&sample.payload().to_bytes());
+            })
             .wait()
             .map_err(err)?;
         let commands = Arc::new(FrameQueue::new(16));
@@ -542,6 +563,8 @@ impl ZenohLink {
             _offers: offers,
             trial: trial.clone(),
             role,
+            hold_until: None,
+            zenoh_samples,
         })
     }
 
@@ -600,6 +623,11 @@ impl ZenohLink {
         if let Some(agreement) = self.agreed.take() {
             let (path, why) = self.endpoint.install(agreement);
             let station = self.role.as_str();
+            self.zenoh_samples.store(false, Ordering::Relaxed);
+            if self.role == Role::Master && path == ActivePath::Zenoh {
+                // Nothing better is coming.
+                self.hold_until = None;
+            }
             match why {
                 Some(why) => tracing::warn!(station, path = path.name(), why, "sample path agreed"),
                 None if self.role == Role::Slave && path == ActivePath::Zenoh => tracing::info!(
@@ -670,7 +698,20 @@ impl Link for ZenohLink {
     fn send_samples(&mut self, frames: &[Frame]) -> Result<(), LinkError> {
         self.install_agreed();
         if self.endpoint.send(frames)? {
+            self.hold_until = None;
             return Ok(());
+        }
+        if let Some(until) = self.hold_until {
+            let master_on_zenoh =
+                self.endpoint.agreed() && self.zenoh_samples.load(Ordering::Relaxed);
+            if std::time::Instant::now() < until && !master_on_zenoh {
+                return Ok(());
+            }
+            self.hold_until = None;
+            tracing::warn!(
+                station = self.role.as_str(),
+                "no shared-memory or datagram path with the peer: samples go on Zenoh"
+            );
         }
         frames.chunks(MAX_BATCH_FRAMES).try_for_each(|chunk| {
             encode_batch(chunk, &mut self.batch)?;
@@ -684,11 +725,14 @@ impl Link for ZenohLink {
             return Ok(Some(f));
         }
         let samples = &self.samples;
-        self.endpoint.receive(|f| samples.deliver(f));
+        self.endpoint.receive(SAMPLE_QUEUE, |f| samples.deliver(f));
         self.samples.pop()
     }
 
     fn on_paired(&mut self) {
+        if self.endpoint.offers() {
+            self.hold_until = Some(std::time::Instant::now() + SAMPLE_PATH_WAIT);
+        }
         self.establish_samples();
     }
 

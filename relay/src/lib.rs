@@ -324,9 +324,61 @@ pub fn expected_one_way_ms(
         .map_or(0.0, |&d| d as f64 / 1e6))
 }
 
+/// The median one-way delay (ms) of the datagrams that arrive *newest* — not overtaken by a
+/// later one — in a flow of one datagram every `1/packet_rate_hz` over `seconds`. A station
+/// acts on the newest sample it has, and its round trip comes from the echo of the newest one
+/// the peer has, so this (twice) is the round trip the stations measure on datagrams: under
+/// jitter, below the datagrams' own median, since the ones that arrive newest are mostly the
+/// ones that came fast.
+///
+/// # Errors
+/// An invalid profile.
+pub fn expected_newest_delay_ms(
+    profile: &ImpairmentProfile,
+    packet_rate_hz: f64,
+    seconds: f64,
+) -> Result<f64, ProfileError> {
+    let mut model = ImpairmentModel::new(profile.clone())?;
+    let period_ns = 1e9 / packet_rate_hz;
+    let n = (packet_rate_hz * seconds).round() as u64;
+    let mut arrivals: Vec<(u64, u64)> = (0..n)
+        .filter_map(|k| {
+            let at = (k as f64 * period_ns) as u64;
+            match model.datagram(at, 600) {
+                protocol::impair::Fate::Deliver { release_ns, .. } => Some((release_ns, at)),
+                _ => None,
+            }
+        })
+        .collect();
+    arrivals.sort_unstable();
+    let mut newest_sent = None;
+    let mut delays: Vec<u64> = Vec::with_capacity(arrivals.len());
+    for (release, sent) in arrivals {
+        if newest_sent.is_none_or(|s| sent > s) {
+            newest_sent = Some(sent);
+            delays.push(release - sent);
+        }
+    }
+    delays.sort_unstable();
+    Ok(delays
+        .get(delays.len() / 2)
+        .map_or(0.0, |&d| d as f64 / 1e6))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_newest_datagrams_are_the_fast_ones_under_jitter() {
+        let c50: ImpairmentProfile = "delay=50ms".parse().unwrap();
+        assert_eq!(expected_newest_delay_ms(&c50, 1000.0, 2.0).unwrap(), 50.0);
+        // ±10 ms uniform every millisecond: a datagram arrives newest only when none of the
+        // later ones overtook it, which favours the fast ones.
+        let j: ImpairmentProfile = "delay=50ms,jitter=10ms".parse().unwrap();
+        let newest = expected_newest_delay_ms(&j, 1000.0, 5.0).unwrap();
+        assert!(newest > 40.0 && newest < 47.0, "{newest}");
+    }
 
     #[test]
     fn expected_delays_follow_the_profile_and_the_transport() {

@@ -328,44 +328,8 @@ fn live_trial(
     let mut sc = sim::scenario::Scenario::from_file(scenario).unwrap();
     sc.seconds = f64::from(seconds);
     let trial = sc.virtual_trial().unwrap();
-    let scaling = sim::simulated_cores(
-        &trial.rig,
-        trial.compensation,
-        trial.passivity,
-        trial.limits,
-    )
-    .unwrap()
-    .0
-    .scaling();
-    let live = sim::metrics::from_recordings(&rm, &rs, scaling.alpha, scaling.beta, 1.0).unwrap();
-    (m, s, live, trial, replayed_periods(&rm, &rs))
-}
-
-/// The periods the two live loops ran, as a virtual trial's schedule: each station's recorded
-/// period starts (`time_ns`, `CLOCK_MONOTONIC`, one time line for both processes) from the
-/// first instant both ran. A late, long or missed period is replayed as it happened.
-fn replayed_periods(
-    master: &recording::read::Recording,
-    slave: &recording::read::Recording,
-) -> sim::trial::Schedule {
-    let times = |r: &recording::read::Recording| -> Vec<u64> {
-        r.periods
-            .iter()
-            .map(|p| p["time_ns"].as_u64().expect("a period's time_ns"))
-            .collect()
-    };
-    let (tm, ts) = (times(master), times(slave));
-    let t0 = tm[0].max(ts[0]);
-    let from = |t: &[u64]| -> Vec<f64> {
-        t.iter()
-            .filter(|&&t| t >= t0)
-            .map(|&t| (t - t0) as f64 * 1e-9)
-            .collect()
-    };
-    sim::trial::Schedule::Replayed {
-        master_s: from(&tm),
-        slave_s: from(&ts),
-    }
+    let live = tests::twin::live_tracking(&trial, &rm, &rs);
+    (m, s, live, trial, tests::twin::replayed_periods(&rm, &rs))
 }
 
 #[test]

@@ -1,9 +1,10 @@
 //! Stations in network namespaces with `telehaptic-relay` between them (issue 7, DESIGN §7):
 //! the round trip the stations measure through each network profile of
-//! `deploy/netem/profiles/` against what that profile predicts for their path (Zenoh over TCP,
-//! a reliable stream), and the relay's own release error. Needs root; skipped elsewhere.
+//! `deploy/netem/profiles/` against what that profile predicts for their path (sealed UDP
+//! datagrams, `protocol::sample_path`: each packet of samples on its own, never behind a
+//! retransmission), and the relay's own release error. Needs root; skipped elsewhere.
 
-use protocol::impair::{ImpairmentProfile, Loss};
+use protocol::impair::ImpairmentProfile;
 use tests::netem::{Netem, repo};
 use tests::{Running, StationPair, netns_unavailable, summary};
 
@@ -48,19 +49,15 @@ fn station_round_trips_through_the_relay_match_each_profile() {
         );
         let profile =
             ImpairmentProfile::from_toml(&std::fs::read_to_string(&file).unwrap()).unwrap();
-        let one_way = |p: &ImpairmentProfile| {
-            2.0 * relay::expected_one_way_ms(p, 10_000.0, 5.0, true).unwrap()
-        };
-        // Over TCP a lost piece holds the stream behind it for a retransmission, and how many
-        // samples share a piece (a segment the relay reads at once) depends on the machine's
-        // load. A profile with loss therefore predicts a range: from what it gives without
-        // loss up to what it gives when every sample is its own piece (the worst case). CI
-        // measured L1 at 142.6 ms in one run and 302 ms in another.
-        let lossless = ImpairmentProfile {
-            loss: Loss::None,
-            ..profile.clone()
-        };
-        let expected_ms = (one_way(&lossless), one_way(&profile));
+        // Datagrams, one packet of samples a millisecond: jitter reorders them rather than
+        // holding later ones back, and a loss is a missing packet, not a retransmission (over
+        // Zenoh's TCP, before the sample path, CI measured L1 at 142.6 ms in one run and
+        // 302 ms in another). The stations' round trip is that of the newest samples.
+        let round_trip = 2.0 * relay::expected_newest_delay_ms(&profile, 1_000.0, 5.0).unwrap();
+        let expected_ms = (round_trip, round_trip);
+        for (who, v) in [("master", &m), ("slave", &s)] {
+            assert_eq!(v["sample_path"], "datagram", "{name} {who}: {v}");
+        }
         let rtt = |v: &serde_json::Value| v["rtt_p50_us"].as_f64().map(|us| us / 1e3);
         rows.push((name, expected_ms, rtt(&m), rtt(&s)));
     }
@@ -99,16 +96,30 @@ fn station_round_trips_through_the_relay_match_each_profile() {
     // direction. Sharing two cores with both stations' real-time threads it is not the
     // bench's (`cargo bench -p relay`, an idle machine): docs/guide.md has both.
     let directions = stats.as_array().unwrap();
-    assert_eq!(
-        directions.len(),
-        2 * PROFILES.len(),
-        "two directions per trial"
-    );
+    let on = |proto: &str| -> Vec<&serde_json::Value> {
+        directions
+            .iter()
+            .filter(|d| {
+                d["direction"]
+                    .as_str()
+                    .is_some_and(|s| s.starts_with(proto))
+            })
+            .collect()
+    };
+    // Zenoh's sessions (control, status): a TCP connection per trial, two directions each.
+    let (tcp, udp) = (on("tcp"), on("udp"));
+    assert_eq!(tcp.len(), 2 * PROFILES.len(), "two directions per trial");
+    // The samples: the master's one datagram socket, both ways, across every trial. 5 s of
+    // packets each way a trial is about 3 MB (a thousand sealed packets of ten samples a
+    // second).
+    assert_eq!(udp.len(), 2, "{udp:?}");
+    for d in &udp {
+        assert!(
+            d["bytes_in"].as_u64().unwrap() > 1_000_000 * PROFILES.len() as u64,
+            "{d}"
+        );
+    }
     for d in directions {
-        // A trial's worth of samples: 5 s at 10 kHz is about 3.6 MB each way. Counted in bytes,
-        // because a piece is what one read of the TCP stream gave the relay, and how many
-        // samples share one moves with the machine's load (one run here: 8 122 pieces).
-        assert!(d["bytes_in"].as_u64().unwrap() > 1_000_000, "{d}");
         assert!(d["delivered"].as_u64().unwrap() > 0, "{d}");
         let (p50, p99) = (
             d["release_error_p50_us"].as_f64().unwrap(),
