@@ -174,6 +174,10 @@ impl<L: Link, C: Clock> Link for Impaired<L, C> {
         self.inner.sample_path()
     }
 
+    fn samples_unopened(&self) -> u64 {
+        self.inner.samples_unopened()
+    }
+
     fn frames_refused(&self) -> u64 {
         self.inner.frames_refused()
     }

@@ -154,6 +154,15 @@ pub trait Link {
         "link"
     }
 
+    /// Sample packets that reached this link but could not be opened, since it opened: sealed
+    /// under another pairing's keys (the peer is still paired with this station's previous
+    /// incarnation, or this station's keys are not agreed yet) or forged. An unpaired station
+    /// takes a rising count as a sign that the peer thinks it is paired, as it does a sample
+    /// (`station_runtime::handshake`). Transports without sealed samples have none.
+    fn samples_unopened(&self) -> u64 {
+        0
+    }
+
     /// Frames that reached this link but could not be frames (oversized) and were never
     /// queued, since it opened; transports without such a check refuse none.
     fn frames_refused(&self) -> u64 {

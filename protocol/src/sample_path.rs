@@ -71,9 +71,10 @@ pub struct SamplePathConfig {
     /// The UDP address the datagram socket binds.
     #[serde(default)]
     pub listen: Option<SocketAddr>,
-    /// Where the master sends its datagrams (the slave, or what forwards to it).
+    /// Where the master sends its datagrams (the slave, or what forwards to it): `host:port`,
+    /// resolved when the link opens.
     #[serde(default)]
-    pub peer: Option<SocketAddr>,
+    pub peer: Option<String>,
 }
 
 /// The largest offer taken from the network (bytes of JSON).
@@ -255,6 +256,7 @@ pub struct SampleEndpoint {
     batch: Vec<u8>,
     recv_buf: Vec<u8>,
     refused: u64,
+    unopened: u64,
 }
 
 impl std::fmt::Debug for SampleEndpoint {
@@ -292,6 +294,18 @@ impl SampleEndpoint {
         ring_tag: &str,
     ) -> (Self, Vec<String>) {
         let mut warnings = Vec::new();
+        let configured_peer = config.peer.as_deref().and_then(|p| {
+            use std::net::ToSocketAddrs;
+            match p.to_socket_addrs().map(|mut a| a.next()) {
+                Ok(Some(a)) => Some(a),
+                Ok(None) | Err(_) => {
+                    warnings.push(format!(
+                        "[zenoh.samples] peer = {p:?} does not resolve to an address"
+                    ));
+                    None
+                }
+            }
+        });
         let (socket, ring) = if config.path == PathChoice::Zenoh {
             (None, None)
         } else {
@@ -333,7 +347,7 @@ impl SampleEndpoint {
                 host: host_identity(),
                 socket,
                 ring,
-                destination_hint: config.peer.or(destination_hint),
+                destination_hint: configured_peer.or(destination_hint),
                 active: ActivePath::Zenoh,
                 sealer: None,
                 opener: None,
@@ -343,6 +357,7 @@ impl SampleEndpoint {
                 batch: Vec::with_capacity(MAX_BATCH_BYTES),
                 recv_buf: vec![0; MAX_DATAGRAM_BYTES + 1],
                 refused: 0,
+                unopened: 0,
             },
             warnings,
         )
@@ -526,6 +541,7 @@ impl SampleEndpoint {
             };
             let Some(opener) = &mut self.opener else {
                 self.refused += 1;
+                self.unopened += 1;
                 continue;
             };
             if len > MAX_DATAGRAM_BYTES {
@@ -547,10 +563,22 @@ impl SampleEndpoint {
                         self.active = ActivePath::Datagram;
                     }
                 }
-                Err(_) => self.refused += 1,
+                Err(e) => {
+                    self.refused += 1;
+                    if e == crate::sealed::SealError::Forged {
+                        self.unopened += 1;
+                    }
+                }
             }
         }
         n
+    }
+
+    /// Datagrams that could not be opened: no keys agreed yet, or sealed under other keys
+    /// (or forged) ([`crate::link::Link::samples_unopened`]).
+    #[must_use]
+    pub fn unopened(&self) -> u64 {
+        self.unopened
     }
 
     /// Waits up to `timeout` for something on the path the peer sends on (the ring when it

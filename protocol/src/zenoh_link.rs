@@ -740,6 +740,10 @@ impl Link for ZenohLink {
         self.endpoint.active().name()
     }
 
+    fn samples_unopened(&self) -> u64 {
+        self.endpoint.unopened()
+    }
+
     fn send_control(&mut self, frame: &Frame) -> Result<(), LinkError> {
         self.control
             .put(frame.as_slice().to_vec())

@@ -7,8 +7,9 @@
 //!   α, β and the parameter digest all agree, otherwise refused with the first disagreement.
 //!   Each accepted `Hello` starts a new session, so a restarted master simply pairs again.
 //! - Neither station sends samples before it is paired. So a slave that receives master
-//!   samples while unpaired is a restarted slave talking to a master that was paired with its
-//!   previous incarnation: it prompts with its own `Hello` (every [`HELLO_INTERVAL_S`] while
+//!   samples while unpaired (or sealed sample packets it cannot open, `Link::samples_unopened`:
+//!   sealed under its previous incarnation's keys) is a restarted slave talking to a master
+//!   that was paired with its previous incarnation: it prompts with its own `Hello` (every [`HELLO_INTERVAL_S`] while
 //!   that lasts), which the master takes as "pair again".
 //!
 //! Each new session tells the station to forget the previous peer's samples

@@ -459,6 +459,7 @@ fn pump<L: Link, S: Supervision>(
     let mut last_sent_seq: Option<u32> = None;
     let mut latch_seen = latch_code(initial_latch);
     let mut oversized_seen = 0;
+    let mut unopened_seen = 0;
     let mut control_seq = 0u32;
     let mut received = Message::Heartbeat(Heartbeat {
         seq: 0,
@@ -510,6 +511,13 @@ fn pump<L: Link, S: Supervision>(
                     shared.rejected.fetch_add(1, Ordering::Relaxed);
                 }
             }
+        }
+        // Sealed samples this link cannot open: a peer still paired with this station's
+        // previous incarnation sends them (module docs of `handshake`).
+        let unopened = link.samples_unopened();
+        if unopened > unopened_seen {
+            unopened_seen = unopened;
+            handshake.on_sample();
         }
         while let Ok(Some(frame)) = link.try_recv_control() {
             let message = match protocol::decode(frame.as_slice(), &Expect::ANY) {
