@@ -257,6 +257,7 @@ pub struct SampleEndpoint {
     recv_buf: Vec<u8>,
     refused: u64,
     unopened: u64,
+    lost_reader: bool,
 }
 
 impl std::fmt::Debug for SampleEndpoint {
@@ -358,6 +359,7 @@ impl SampleEndpoint {
                 recv_buf: vec![0; MAX_DATAGRAM_BYTES + 1],
                 refused: 0,
                 unopened: 0,
+                lost_reader: false,
             },
             warnings,
         )
@@ -456,6 +458,12 @@ impl SampleEndpoint {
         (self.active, why)
     }
 
+    /// Whether the peer's ring stopped being read since the last call (its sender went back to
+    /// Zenoh).
+    pub fn take_lost_reader(&mut self) -> bool {
+        std::mem::take(&mut self.lost_reader)
+    }
+
     /// Whether a pairing's agreement is installed.
     #[must_use]
     pub fn agreed(&self) -> bool {
@@ -482,8 +490,17 @@ impl SampleEndpoint {
         match self.active {
             ActivePath::Zenoh => Ok(false),
             ActivePath::SharedMemory => {
-                if let Some(r) = &mut self.peer_ring {
-                    r.send(frames);
+                let Some(r) = &mut self.peer_ring else {
+                    return Ok(false);
+                };
+                r.send(frames);
+                if r.reader_gone() {
+                    // Killed, or stalled beyond any stall: back to Zenoh, which a restarted
+                    // peer hears (and then pairs again, and agrees on a new ring).
+                    self.peer_ring = None;
+                    self.active = ActivePath::Zenoh;
+                    self.lost_reader = true;
+                    return Ok(false);
                 }
                 Ok(true)
             }

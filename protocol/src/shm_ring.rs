@@ -186,6 +186,18 @@ impl RingReceiver {
             },
         )?;
         let hex: String = token[..8].iter().map(|b| format!("{b:02x}")).collect();
+        // A ring of the same station's previous incarnation (killed, so it never removed its
+        // own) is removed: nothing reads it any more.
+        let prefix = format!("telehaptic-{tag}-");
+        if let Ok(entries) = std::fs::read_dir(dir) {
+            for e in entries.flatten() {
+                let name = e.file_name();
+                let name = name.to_string_lossy();
+                if name.len() == prefix.len() + 16 && name.starts_with(&prefix) {
+                    let _ = std::fs::remove_file(e.path());
+                }
+            }
+        }
         let path = dir.join(format!("telehaptic-{tag}-{hex}"));
         let io = |source| RingError::Io {
             path: path.clone(),
@@ -299,10 +311,16 @@ impl Drop for RingReceiver {
     }
 }
 
+/// How long a ring may stay full before its sender takes the reader for gone (a killed
+/// process leaves its ring mapped but unread): eight rings' worth of a 10 kHz stream, far
+/// beyond the stalls a loaded two-core machine gives a link thread.
+pub const READER_GONE: Duration = Duration::from_millis(200);
+
 /// The sending end: maps the peer's ring.
 pub struct RingSender {
     map: Mapping,
     dropped: u64,
+    full_since: Option<std::time::Instant>,
 }
 
 impl std::fmt::Debug for RingSender {
@@ -351,7 +369,17 @@ impl RingSender {
         if h[24..28] != RING_SLOTS.to_le_bytes() || h[28..32] != (SLOT_BYTES as u32).to_le_bytes() {
             return Err(not("geometry"));
         }
-        Ok(Self { map, dropped: 0 })
+        Ok(Self {
+            map,
+            dropped: 0,
+            full_since: None,
+        })
+    }
+
+    /// Whether the ring has been full for [`READER_GONE`]: nobody reads it any more.
+    #[must_use]
+    pub fn reader_gone(&self) -> bool {
+        self.full_since.is_some_and(|t| t.elapsed() >= READER_GONE)
     }
 
     /// Frames dropped because the ring was full.
@@ -368,8 +396,10 @@ impl RingSender {
             let tail = self.map.atomic_u64(TAIL).load(Ordering::Acquire);
             if head.wrapping_sub(tail) >= u64::from(RING_SLOTS) {
                 self.dropped += 1;
+                self.full_since.get_or_insert_with(std::time::Instant::now);
                 continue;
             }
+            self.full_since = None;
             let bytes = frame.as_slice();
             let dst = self.map.slot_ptr(head);
             // SAFETY: a slot inside the mapping that the consumer has released (head − tail
@@ -431,6 +461,24 @@ mod tests {
         assert_eq!(rx.try_recv(), None);
         tx.send(&frames[..1]);
         assert_eq!(rx.recv_timeout(Duration::from_millis(1)), Some(frames[0]));
+    }
+
+    #[test]
+    fn a_ring_nobody_reads_tells_its_sender_and_a_restart_removes_it() {
+        let d = dir();
+        let rx = RingReceiver::create(d.path(), "gone").unwrap();
+        let mut tx = RingSender::open(rx.path(), &rx.token()).unwrap();
+        let frames: Vec<Frame> = (0..RING_SLOTS + 1).map(frame).collect();
+        tx.send(&frames);
+        assert!(!tx.reader_gone(), "full for an instant is a stall");
+        std::thread::sleep(READER_GONE);
+        tx.send(&frames[..1]);
+        assert!(tx.reader_gone());
+        // The same station again (its predecessor was killed and left its ring).
+        let old = rx.path().to_owned();
+        std::mem::forget(rx);
+        let again = RingReceiver::create(d.path(), "gone").unwrap();
+        assert!(!old.exists() && again.path().exists());
     }
 
     #[test]

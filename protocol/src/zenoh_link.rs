@@ -701,6 +701,14 @@ impl Link for ZenohLink {
             self.hold_until = None;
             return Ok(());
         }
+        if self.endpoint.take_lost_reader() {
+            tracing::warn!(
+                station = self.role.as_str(),
+                full_ms = crate::shm_ring::READER_GONE.as_millis() as u64,
+                "the peer's ring is no longer read (the peer was killed?): samples go on Zenoh \
+                 until the next pairing"
+            );
+        }
         if let Some(until) = self.hold_until {
             let master_on_zenoh =
                 self.endpoint.agreed() && self.zenoh_samples.load(Ordering::Relaxed);

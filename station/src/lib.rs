@@ -852,6 +852,19 @@ mod tests {
                 path.display()
             );
         }
+        // The two-site configs: clients of their routers, the samples on their own port.
+        let two_site = deploy("configs/two-site");
+        let station = |name: &str| {
+            let path = two_site.iter().find(|p| p.ends_with(name)).unwrap();
+            StationConfig::from_file(path).unwrap_or_else(|e| panic!("{e:#}"))
+        };
+        let (m, s) = (
+            station("master.toml").zenoh_for(Role::Master),
+            station("slave.toml").zenoh_for(Role::Slave),
+        );
+        assert_eq!((m.mode.as_str(), s.mode.as_str()), ("client", "client"));
+        assert_eq!(m.samples.peer.as_deref(), Some("slave.lab:7460"));
+        assert_eq!(s.samples.listen, Some("0.0.0.0:7460".parse().unwrap()));
     }
 
     #[test]
