@@ -662,6 +662,16 @@ mod tests {
         ));
     }
 
+    proptest::proptest! {
+        /// An offer from the network is parsed or refused with a typed error, never a panic.
+        #[test]
+        fn arbitrary_offers_are_refused_not_panicked_on(
+            bytes in proptest::collection::vec(proptest::num::u8::ANY, 0..MAX_OFFER_BYTES + 64),
+        ) {
+            proptest::prop_assert!(Offer::from_peer(&bytes, Role::Master).is_err());
+        }
+    }
+
     fn endpoints(master: PathChoice, slave: PathChoice) -> (SampleEndpoint, SampleEndpoint) {
         let cfg = |path| SamplePathConfig {
             path,

@@ -460,6 +460,19 @@ mod tests {
         assert!(w.admits(999) && w.admits(1_000 - 63) && !w.admits(1_000 - 64) && !w.admits(70));
     }
 
+    proptest::proptest! {
+        /// Whatever arrives, opening returns a verdict and never panics; only what this
+        /// opener's key sealed is ever accepted.
+        #[test]
+        fn arbitrary_datagrams_are_refused_not_panicked_on(
+            bytes in proptest::collection::vec(proptest::num::u8::ANY, 0..MAX_DATAGRAM_BYTES + 64),
+        ) {
+            let mut open = Opener::new(Role::Master, &[9u8; 32]);
+            let mut copy = bytes.clone();
+            proptest::prop_assert!(open.open(&mut copy).is_err());
+        }
+    }
+
     #[test]
     fn golden_bytes() {
         // A fixed key and counter: ChaCha20-Poly1305 is deterministic, so the bytes are too.
