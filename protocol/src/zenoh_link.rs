@@ -1,8 +1,11 @@
 //! The Zenoh link (zenoh 1.10): peer mode by default with explicit endpoints, optional
 //! multicast scouting, client mode to routers, or a full Zenoh JSON5 configuration file.
 //!
-//! Samples go on `telehaptic/<trial>/<role>/state` at real-time priority with congestion
-//! control *drop*: a late sample is worth nothing to a control loop.
+//! Samples go on their own path once the stations have agreed on it at pairing: a
+//! shared-memory ring on one host, sealed UDP datagrams between hosts
+//! ([`crate::sample_path`], `docs/transport.md`; [`ZenohLink::establish_samples`]). Until then,
+//! or when neither is possible, they go on `telehaptic/<trial>/<role>/state` at real-time
+//! priority with congestion control *drop*: a late sample is worth nothing to a control loop.
 //! Control frames go on `…/control` at interactive-high priority with congestion control
 //! *block*, so they are not dropped. A station also takes operator commands (e-stop,
 //! acknowledge) on its own `…/command` key, from a status service. Each station holds a liveliness token on
@@ -659,8 +662,9 @@ impl ZenohLink {
         self.try_recv_sample()
     }
 
-    /// Received sample frames, for an I/O thread or task that should wait on them and leave the
-    /// CPU to Zenoh's runtime instead of spinning on [`Link::try_recv_sample`].
+    /// Sample frames as Zenoh's subscriber queues them (and as [`Link::try_recv_sample`] moves
+    /// them in from the agreed sample path), for an I/O thread that should wait on Zenoh's
+    /// samples rather than spin; [`ZenohLink::recv_sample_timeout`] waits on every path.
     #[must_use]
     pub fn samples(&self) -> FrameReceiver {
         FrameReceiver(self.samples.clone())

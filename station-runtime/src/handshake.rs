@@ -5,7 +5,12 @@
 //!   accepted `Welcome` pairs it; a refusal is final (the station stops and says why).
 //! - The **slave** answers every master `Hello`: accepted when protocol version, DoF, rate,
 //!   α, β and the parameter digest all agree, otherwise refused with the first disagreement.
-//!   Each accepted `Hello` starts a new session, so a restarted master simply pairs again.
+//!   An accepted `Hello` starts a new session, so a restarted master simply pairs again;
+//!   except a `Hello` that comes before any sample of the session it would replace: that is
+//!   the master repeating itself because its `Welcome` is late (a lossy control path: under
+//!   5 % loss through two routers a retransmitted segment outlasts [`HELLO_INTERVAL_S`]), or
+//!   a master that died before its first sample. Either way the session holds nothing to
+//!   forget, so the slave answers with the same `Welcome` and keeps it.
 //! - Neither station sends samples before it is paired. So a slave that receives master
 //!   samples while unpaired (or sealed sample packets it cannot open, `Link::samples_unopened`:
 //!   sealed under its previous incarnation's keys) is a restarted slave talking to a master
@@ -47,6 +52,8 @@ pub struct Handshake {
     sessions: u32,
     last_hello_s: Option<f64>,
     peer_thinks_paired: bool,
+    /// A sample of the current session has arrived (module docs: a repeated `Hello`).
+    samples_this_session: bool,
 }
 
 /// The first way `theirs` disagrees with `mine`, or `None`.
@@ -102,13 +109,16 @@ impl Handshake {
             sessions: 0,
             last_hello_s: None,
             peer_thinks_paired: false,
+            samples_this_session: false,
         }
     }
 
     /// A sample arrived from the peer: at an unpaired slave, the peer believes it is paired
     /// (module docs), so the next [`Handshake::poll`] prompts it.
     pub fn on_sample(&mut self) {
-        if !self.paired {
+        if self.paired {
+            self.samples_this_session = true;
+        } else {
             self.peer_thinks_paired = true;
         }
     }
@@ -143,6 +153,7 @@ impl Handshake {
     fn begin(&mut self) -> HandshakeEvent {
         self.paired = true;
         self.peer_thinks_paired = false;
+        self.samples_this_session = false;
         self.sessions += 1;
         HandshakeEvent::Paired {
             session: self.sessions,
@@ -164,10 +175,12 @@ impl Handshake {
                     responder: self.mine,
                 });
                 let event = match reason {
-                    None => self.begin(),
-                    Some(r) => HandshakeEvent::RefusedPeer(r),
+                    // A repeat before any sample of this session: the same session.
+                    None if self.paired && !self.samples_this_session => None,
+                    None => Some(self.begin()),
+                    Some(r) => Some(HandshakeEvent::RefusedPeer(r)),
                 };
-                (Some(reply), Some(event))
+                (Some(reply), event)
             }
             (Role::Master, Message::Welcome(w)) if !self.paired && !self.refused => {
                 if w.accepted && disagreement(&self.mine, &w.responder).is_none() {
@@ -250,7 +263,12 @@ mod tests {
             (None, None),
             "paired: quiet"
         );
-        // A new master process: the slave starts session 2.
+        // The master repeats its Hello (its Welcome was late): answered, the same session.
+        let (reply, event) = slave.on_message(&Message::Hello(hello(Role::Master)), 0.3);
+        assert!(matches!(reply, Some(Message::Welcome(w)) if w.accepted));
+        assert_eq!((event, slave.sessions()), (None, 1));
+        // A new master process after samples flowed: the slave starts session 2.
+        slave.on_sample();
         let mut restarted = Handshake::new(hello(Role::Master));
         let h = restarted.poll(5.0).unwrap();
         let events = exchange(&mut restarted, &mut slave, h, 5.0);

@@ -16,6 +16,17 @@ use recording::read::read_recording;
 use tests::netem::{Netem, repo};
 use tests::{Running, StationPair, gen_certs, netns_unavailable, recordings, site_router, summary};
 
+/// The two layouts run one after the other: each brings up its own namespaces, relay and four
+/// real-time processes, and two at once on two cores measured the machine, not the path (a
+/// CI run: 54 % "lost", ring drops at both stations).
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 /// The profiles, the lossless one first: the others' round trip is compared with its.
 const PROFILES: [&str; 3] = ["J20", "L1", "L5"];
 /// Seconds each trial runs (the master; the slave one more).
@@ -201,6 +212,7 @@ fn samples_through_the_relay_keep_the_lossless_round_trip_and_track_as_their_twi
         eprintln!("SKIPPED: {why}");
         return;
     }
+    let _serial = serial();
     let net = Netem::up(
         "thl",
         &repo().join("deploy/netem/profiles/J20.toml"),
@@ -241,6 +253,7 @@ fn under_mutual_tls_through_both_site_routers_the_samples_still_do_not_wait() {
         eprintln!("SKIPPED: {why}");
         return;
     }
+    let _serial = serial();
     // Zenoh on 7447 (router-a, in the master's site, reaches router-b across the relay), the
     // sample datagrams on 7460 (the master sends to the relay, which forwards to the slave).
     let net = Netem::up(
