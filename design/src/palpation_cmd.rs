@@ -7,7 +7,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use palpation::stats::{Group, TestResult, one_way_anova, paired, student, welch};
+use palpation::stats::{
+    Group, Moments, TestResult, one_way_anova, one_way_anova_from_summaries, paired, student,
+    student_from_summaries, welch, welch_from_summaries,
+};
 use palpation::stiffness::{StiffnessIndex, stiffness_index};
 use palpation::trial_analysis::analyse_recorded;
 use recording::read::read_recording;
@@ -49,8 +52,17 @@ pub(crate) struct StatsArgs {
     /// Groups as a JSON object of arrays of numbers, e.g. `{"control": [...], "crypt": [...]}`;
     /// the order in the file is the order of the groups (a t statistic is the first minus the
     /// second).
+    #[arg(
+        long,
+        required_unless_present = "summaries",
+        conflicts_with = "summaries"
+    )]
+    groups: Option<PathBuf>,
+    /// Groups as published summaries instead, to recompute a table's tests from its rows:
+    /// `{"1st": {"mean": 1.674, "sd": 0.458, "n": 2}, ...}`, in the file's order. The paired
+    /// test is refused: it needs each pair's difference, which a summary does not carry.
     #[arg(long)]
-    groups: PathBuf,
+    summaries: Option<PathBuf>,
     /// The test: Welch's by default for two groups, the one-way ANOVA for more.
     #[arg(long, value_enum)]
     test: Option<StatTest>,
@@ -193,7 +205,12 @@ fn stiffness_of_recording(path: &Path, args: &StiffnessArgs, out: &mut impl Writ
         writeln!(
             out,
             "group {:<16} n = {:<3} K̃ {:.4} ± {:.4} N/m (range {:.4}–{:.4})",
-            g.name, g.n, g.mean, g.sd, g.min, g.max
+            g.name,
+            g.n,
+            g.mean,
+            g.sd,
+            g.min.unwrap_or(f64::NAN),
+            g.max.unwrap_or(f64::NAN)
         )?;
     }
     for (what, t) in [("K̃", &a.test), ("K_j slope", &a.k_j_slope_test)] {
@@ -233,74 +250,123 @@ fn stiffness_of_recording(path: &Path, args: &StiffnessArgs, out: &mut impl Writ
 }
 
 /// A JSON object's entries in the file's order (serde_json's own map sorts its keys).
-struct OrderedGroups(Vec<(String, Vec<f64>)>);
+struct OrderedGroups<T>(Vec<(String, T)>);
 
-impl<'de> Deserialize<'de> for OrderedGroups {
+/// One row of `--summaries`.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SummaryRow {
+    mean: f64,
+    sd: f64,
+    n: usize,
+}
+
+impl<'de, T: Deserialize<'de>> Deserialize<'de> for OrderedGroups<T> {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        struct Visit;
-        impl<'de> serde::de::Visitor<'de> for Visit {
-            type Value = OrderedGroups;
+        struct Visit<T>(std::marker::PhantomData<T>);
+        impl<'de, T: Deserialize<'de>> serde::de::Visitor<'de> for Visit<T> {
+            type Value = OrderedGroups<T>;
             fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-                f.write_str("an object of groups, each an array of numbers")
+                f.write_str("an object of named groups")
             }
             fn visit_map<A: serde::de::MapAccess<'de>>(
                 self,
                 mut map: A,
-            ) -> Result<OrderedGroups, A::Error> {
+            ) -> Result<OrderedGroups<T>, A::Error> {
                 let mut groups = Vec::new();
-                while let Some((name, values)) = map.next_entry::<String, Vec<f64>>()? {
-                    groups.push((name, values));
+                while let Some((name, group)) = map.next_entry::<String, T>()? {
+                    groups.push((name, group));
                 }
                 Ok(OrderedGroups(groups))
             }
         }
-        d.deserialize_map(Visit)
+        d.deserialize_map(Visit(std::marker::PhantomData))
     }
 }
 
 /// Runs `stats`.
 pub(crate) fn stats(args: &StatsArgs, out: &mut impl Write) -> Result<()> {
-    let text = std::fs::read_to_string(&args.groups)
-        .with_context(|| format!("reading the groups {}", args.groups.display()))?;
-    let OrderedGroups(data) = serde_json::from_str(&text).with_context(|| {
-        format!(
-            "{}: not a JSON object of arrays of numbers",
-            args.groups.display()
-        )
-    })?;
-    let groups: Vec<Group<'_>> = data
-        .iter()
-        .map(|(name, values)| Group { name, values })
-        .collect();
-    let test = args.test.unwrap_or(if groups.len() > 2 {
-        StatTest::Anova
-    } else {
-        StatTest::Welch
-    });
-    let two = || -> Result<(Group<'_>, Group<'_>)> {
-        match groups.as_slice() {
-            [a, b] => Ok((*a, *b)),
-            _ => bail!(
-                "a t-test compares two groups; {} has {} (use --test anova for more)",
-                args.groups.display(),
-                groups.len()
-            ),
+    let (path, from_summaries) = match (&args.groups, &args.summaries) {
+        (Some(p), _) => (p, false),
+        (None, Some(p)) => (p, true),
+        (None, None) => bail!("give --groups or --summaries"),
+    };
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading the groups {}", path.display()))?;
+    let count;
+    let test_of = |count: usize| {
+        args.test.unwrap_or(if count > 2 {
+            StatTest::Anova
+        } else {
+            StatTest::Welch
+        })
+    };
+    let two_groups = |count: usize| -> Result<()> {
+        if count == 2 {
+            Ok(())
+        } else {
+            bail!(
+                "a t-test compares two groups; {} has {count} (use --test anova for more)",
+                path.display()
+            )
         }
     };
-    let result: TestResult = match test {
-        StatTest::Welch => {
-            let (a, b) = two()?;
-            welch(&a, &b)?
+    let result: TestResult = if from_summaries {
+        let OrderedGroups::<SummaryRow>(rows) = serde_json::from_str(&text).with_context(|| {
+            format!(
+                "{}: not a JSON object of {{\"mean\", \"sd\", \"n\"}} summaries",
+                path.display()
+            )
+        })?;
+        let groups: Vec<Moments<'_>> = rows
+            .iter()
+            .map(|(name, r)| Moments {
+                name,
+                n: r.n,
+                mean: r.mean,
+                sd: r.sd,
+            })
+            .collect();
+        count = groups.len();
+        match test_of(count) {
+            StatTest::Welch => {
+                two_groups(count)?;
+                welch_from_summaries(&groups[0], &groups[1])?
+            }
+            StatTest::Student => {
+                two_groups(count)?;
+                student_from_summaries(&groups[0], &groups[1])?
+            }
+            StatTest::Paired => bail!(
+                "a paired test needs each pair's difference, which group summaries do not \
+                 carry: give the values with --groups"
+            ),
+            StatTest::Anova => one_way_anova_from_summaries(&groups)?,
         }
-        StatTest::Student => {
-            let (a, b) = two()?;
-            student(&a, &b)?
+    } else {
+        let OrderedGroups::<Vec<f64>>(data) = serde_json::from_str(&text).with_context(|| {
+            format!("{}: not a JSON object of arrays of numbers", path.display())
+        })?;
+        let groups: Vec<Group<'_>> = data
+            .iter()
+            .map(|(name, values)| Group { name, values })
+            .collect();
+        count = groups.len();
+        match test_of(count) {
+            StatTest::Welch => {
+                two_groups(count)?;
+                welch(&groups[0], &groups[1])?
+            }
+            StatTest::Student => {
+                two_groups(count)?;
+                student(&groups[0], &groups[1])?
+            }
+            StatTest::Paired => {
+                two_groups(count)?;
+                paired(&groups[0], &groups[1])?
+            }
+            StatTest::Anova => one_way_anova(&groups)?,
         }
-        StatTest::Paired => {
-            let (a, b) = two()?;
-            paired(&a, &b)?
-        }
-        StatTest::Anova => one_way_anova(&groups)?,
     };
     if args.json {
         serde_json::to_writer_pretty(&mut *out, &result)?;
@@ -330,7 +396,10 @@ pub(crate) fn stats(args: &StatsArgs, out: &mut impl Write) -> Result<()> {
             g.name,
             g.n,
             format!("{:.4} ± {:.4}", g.mean, g.sd),
-            format!("{:.4}–{:.4}", g.min, g.max)
+            match (g.min, g.max) {
+                (Some(lo), Some(hi)) => format!("{lo:.4}–{hi:.4}"),
+                _ => "–".to_owned(),
+            }
         )?;
     }
     Ok(())

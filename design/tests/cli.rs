@@ -547,3 +547,39 @@ fn stats_agree_with_scipy_through_the_command_line() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--test anova"));
 }
+
+#[test]
+fn stats_from_summaries_recompute_the_thesis_table_5_3() {
+    // deploy/palpation/thesis-table-5.3.json: the control testes' stiffness by experimental
+    // day (N/m, n and mean ± SD as printed); the thesis gives p = 0.5341 for the ANOVA.
+    let table = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../deploy/palpation/thesis-table-5.3.json");
+    let table = table.to_str().unwrap();
+    let v: Value = json(&["stats", "--summaries", table, "--json"]);
+    assert_eq!(v["test"], "anova");
+    assert_eq!(v["df"], serde_json::json!([3.0, 11.0]));
+    let (f, p) = (
+        v["statistic"].as_f64().unwrap(),
+        v["p_value"].as_f64().unwrap(),
+    );
+    assert!(
+        (f - 0.77).abs() < 0.005 && (p - 0.535).abs() < 0.0015,
+        "F {f}, p {p}"
+    );
+    assert_eq!(v["groups"][0]["name"], "1st");
+    assert!(v["groups"][0]["min"].is_null(), "a summary has no range");
+    // A paired test cannot come from summaries, and says why.
+    let out = design(&["stats", "--summaries", table, "--test", "paired"]);
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("each pair's difference"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // A summary with a field it does not know is refused by name.
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, r#"{"a": {"mean": 1, "sd": 1, "n": 3, "median": 1}}"#).unwrap();
+    let out = design(&["stats", "--summaries", bad.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("median"));
+}

@@ -78,10 +78,72 @@ pub struct GroupSummary {
     pub mean: f64,
     /// Sample standard deviation (n − 1 in the denominator); 0 for a single value.
     pub sd: f64,
-    /// Smallest value.
-    pub min: f64,
-    /// Largest value.
-    pub max: f64,
+    /// Smallest value (unknown for a group given only as a summary).
+    pub min: Option<f64>,
+    /// Largest value (likewise).
+    pub max: Option<f64>,
+}
+
+/// A group as a published summary (n, mean, SD), for recomputing a table's tests from its
+/// rows (`telehaptic-design stats --summaries`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Moments<'a> {
+    /// Its name in errors and summaries.
+    pub name: &'a str,
+    /// Number of values.
+    pub n: usize,
+    /// Mean.
+    pub mean: f64,
+    /// Sample standard deviation (n − 1).
+    pub sd: f64,
+}
+
+impl Moments<'_> {
+    fn of<'a>(g: &Group<'a>) -> Moments<'a> {
+        let n = g.values.len();
+        Moments {
+            name: g.name,
+            n,
+            mean: mean(g.values),
+            sd: if n > 1 {
+                variance(g.values).sqrt()
+            } else {
+                0.0
+            },
+        }
+    }
+
+    fn checked(&self, need: usize) -> Result<(), StatsError> {
+        if self.n < need {
+            return Err(StatsError::TooFew {
+                group: self.name.to_owned(),
+                n: self.n,
+                need,
+            });
+        }
+        if !self.mean.is_finite() || !self.sd.is_finite() || self.sd < 0.0 {
+            return Err(StatsError::NonFinite {
+                group: self.name.to_owned(),
+                index: 0,
+            });
+        }
+        Ok(())
+    }
+
+    fn variance(&self) -> f64 {
+        self.sd * self.sd
+    }
+
+    fn summary(&self) -> GroupSummary {
+        GroupSummary {
+            name: self.name.to_owned(),
+            n: self.n,
+            mean: self.mean,
+            sd: self.sd,
+            min: None,
+            max: None,
+        }
+    }
 }
 
 /// Which test.
@@ -162,8 +224,8 @@ pub fn summarise(g: &Group<'_>) -> Result<GroupSummary, StatsError> {
         } else {
             0.0
         },
-        min: g.values.iter().copied().fold(f64::INFINITY, f64::min),
-        max: g.values.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        min: Some(g.values.iter().copied().fold(f64::INFINITY, f64::min)),
+        max: Some(g.values.iter().copied().fold(f64::NEG_INFINITY, f64::max)),
     })
 }
 
@@ -177,7 +239,7 @@ fn t_result(
     test: TestKind,
     t: f64,
     df: f64,
-    groups: &[Group<'_>],
+    groups: Vec<GroupSummary>,
 ) -> Result<TestResult, StatsError> {
     if !t.is_finite() {
         return Err(StatsError::NoVariance);
@@ -187,8 +249,12 @@ fn t_result(
         statistic: t,
         df: vec![df],
         p_value: two_sided_p(t, df)?,
-        groups: groups.iter().map(summarise).collect::<Result<_, _>>()?,
+        groups,
     })
+}
+
+fn summaries(groups: &[Group<'_>]) -> Result<Vec<GroupSummary>, StatsError> {
+    groups.iter().map(summarise).collect()
 }
 
 /// Welch's t-test: `t = (x̄_a − x̄_b)/√(s_a²/n_a + s_b²/n_b)` on the Welch–Satterthwaite degrees
@@ -199,11 +265,27 @@ fn t_result(
 pub fn welch(a: &Group<'_>, b: &Group<'_>) -> Result<TestResult, StatsError> {
     checked(a, 2)?;
     checked(b, 2)?;
-    let (na, nb) = (a.values.len() as f64, b.values.len() as f64);
-    let (va, vb) = (variance(a.values) / na, variance(b.values) / nb);
-    let t = (mean(a.values) - mean(b.values)) / (va + vb).sqrt();
+    let (t, df) = welch_t(&Moments::of(a), &Moments::of(b))?;
+    t_result(TestKind::Welch, t, df, summaries(&[*a, *b])?)
+}
+
+/// [`welch`] from two groups' summaries.
+///
+/// # Errors
+/// As [`welch`].
+pub fn welch_from_summaries(a: &Moments<'_>, b: &Moments<'_>) -> Result<TestResult, StatsError> {
+    let (t, df) = welch_t(a, b)?;
+    t_result(TestKind::Welch, t, df, vec![a.summary(), b.summary()])
+}
+
+fn welch_t(a: &Moments<'_>, b: &Moments<'_>) -> Result<(f64, f64), StatsError> {
+    a.checked(2)?;
+    b.checked(2)?;
+    let (na, nb) = (a.n as f64, b.n as f64);
+    let (va, vb) = (a.variance() / na, b.variance() / nb);
+    let t = (a.mean - b.mean) / (va + vb).sqrt();
     let df = (va + vb).powi(2) / (va.powi(2) / (na - 1.0) + vb.powi(2) / (nb - 1.0));
-    t_result(TestKind::Welch, t, df, &[*a, *b])
+    Ok((t, df))
 }
 
 /// Student's t-test with the pooled variance `s_p² = [(n_a − 1)s_a² + (n_b − 1)s_b²]/(n_a + n_b − 2)`:
@@ -214,11 +296,27 @@ pub fn welch(a: &Group<'_>, b: &Group<'_>) -> Result<TestResult, StatsError> {
 pub fn student(a: &Group<'_>, b: &Group<'_>) -> Result<TestResult, StatsError> {
     checked(a, 2)?;
     checked(b, 2)?;
-    let (na, nb) = (a.values.len() as f64, b.values.len() as f64);
+    let (t, df) = student_t(&Moments::of(a), &Moments::of(b))?;
+    t_result(TestKind::Student, t, df, summaries(&[*a, *b])?)
+}
+
+/// [`student`] from two groups' summaries.
+///
+/// # Errors
+/// As [`student`].
+pub fn student_from_summaries(a: &Moments<'_>, b: &Moments<'_>) -> Result<TestResult, StatsError> {
+    let (t, df) = student_t(a, b)?;
+    t_result(TestKind::Student, t, df, vec![a.summary(), b.summary()])
+}
+
+fn student_t(a: &Moments<'_>, b: &Moments<'_>) -> Result<(f64, f64), StatsError> {
+    a.checked(2)?;
+    b.checked(2)?;
+    let (na, nb) = (a.n as f64, b.n as f64);
     let df = na + nb - 2.0;
-    let pooled = (squares(a.values) + squares(b.values)) / df;
-    let t = (mean(a.values) - mean(b.values)) / (pooled * (1.0 / na + 1.0 / nb)).sqrt();
-    t_result(TestKind::Student, t, df, &[*a, *b])
+    let pooled = ((na - 1.0) * a.variance() + (nb - 1.0) * b.variance()) / df;
+    let t = (a.mean - b.mean) / (pooled * (1.0 / na + 1.0 / nb)).sqrt();
+    Ok((t, df))
 }
 
 /// The paired t-test on `d_i = a_i − b_i`: `t = d̄/(s_d/√n)` on `n − 1` degrees of freedom.
@@ -238,7 +336,7 @@ pub fn paired(a: &Group<'_>, b: &Group<'_>) -> Result<TestResult, StatsError> {
     let d: Vec<f64> = a.values.iter().zip(b.values).map(|(x, y)| x - y).collect();
     let n = d.len() as f64;
     let t = mean(&d) / (variance(&d) / n).sqrt();
-    t_result(TestKind::Paired, t, n - 1.0, &[*a, *b])
+    t_result(TestKind::Paired, t, n - 1.0, summaries(&[*a, *b])?)
 }
 
 /// The one-way ANOVA over `k ≥ 2` groups of `N` values in all: `F = [SS_between/(k − 1)] /
@@ -249,6 +347,37 @@ pub fn paired(a: &Group<'_>, b: &Group<'_>) -> Result<TestResult, StatsError> {
 /// Fewer than two groups, an empty group, no degrees of freedom within the groups, a
 /// non-finite value, or no variance within the groups.
 pub fn one_way_anova(groups: &[Group<'_>]) -> Result<TestResult, StatsError> {
+    for g in groups {
+        checked(g, 1)?;
+    }
+    let moments: Vec<Moments<'_>> = groups.iter().map(Moments::of).collect();
+    let (f, df1, df2, p) = anova_f(&moments)?;
+    Ok(TestResult {
+        test: TestKind::Anova,
+        statistic: f,
+        df: vec![df1, df2],
+        p_value: p,
+        groups: summaries(groups)?,
+    })
+}
+
+/// [`one_way_anova`] from the groups' summaries: `SS_within = Σ (n_g − 1) s_g²`, the rest the
+/// same (thesis Table 5.3 is such a table).
+///
+/// # Errors
+/// As [`one_way_anova`].
+pub fn one_way_anova_from_summaries(groups: &[Moments<'_>]) -> Result<TestResult, StatsError> {
+    let (f, df1, df2, p) = anova_f(groups)?;
+    Ok(TestResult {
+        test: TestKind::Anova,
+        statistic: f,
+        df: vec![df1, df2],
+        p_value: p,
+        groups: groups.iter().map(Moments::summary).collect(),
+    })
+}
+
+fn anova_f(groups: &[Moments<'_>]) -> Result<(f64, f64, f64, f64), StatsError> {
     if groups.len() < 2 {
         return Err(StatsError::GroupCount {
             test: "the one-way ANOVA",
@@ -257,10 +386,10 @@ pub fn one_way_anova(groups: &[Group<'_>]) -> Result<TestResult, StatsError> {
         });
     }
     for g in groups {
-        checked(g, 1)?;
+        g.checked(1)?;
     }
     let k = groups.len() as f64;
-    let total: usize = groups.iter().map(|g| g.values.len()).sum();
+    let total: usize = groups.iter().map(|g| g.n).sum();
     let n = total as f64;
     if total <= groups.len() {
         return Err(StatsError::TooFew {
@@ -269,25 +398,22 @@ pub fn one_way_anova(groups: &[Group<'_>]) -> Result<TestResult, StatsError> {
             need: groups.len() + 1,
         });
     }
-    let grand = groups.iter().flat_map(|g| g.values).sum::<f64>() / n;
+    let grand = groups.iter().map(|g| g.n as f64 * g.mean).sum::<f64>() / n;
     let between: f64 = groups
         .iter()
-        .map(|g| g.values.len() as f64 * (mean(g.values) - grand).powi(2))
+        .map(|g| g.n as f64 * (g.mean - grand).powi(2))
         .sum();
-    let within: f64 = groups.iter().map(|g| squares(g.values)).sum();
+    let within: f64 = groups
+        .iter()
+        .map(|g| (g.n as f64 - 1.0) * g.variance())
+        .sum();
     let (df1, df2) = (k - 1.0, n - k);
     let f = (between / df1) / (within / df2);
     if !f.is_finite() {
         return Err(StatsError::NoVariance);
     }
     let dist = FisherSnedecor::new(df1, df2).map_err(|_| StatsError::NoVariance)?;
-    Ok(TestResult {
-        test: TestKind::Anova,
-        statistic: f,
-        df: vec![df1, df2],
-        p_value: dist.sf(f),
-        groups: groups.iter().map(summarise).collect::<Result<_, _>>()?,
-    })
+    Ok((f, df1, df2, dist.sf(f)))
 }
 
 #[cfg(test)]
@@ -299,9 +425,56 @@ mod tests {
     }
 
     #[test]
+    fn table_5_3_reproduces_from_its_own_rows() {
+        // Thesis Table 5.3: the control group's stiffness by experimental day (n, mean ± SD);
+        // printed p = 0.5341 (and "p = 0.53" in the text).
+        let day = |name, n, mean, sd| Moments { name, n, mean, sd };
+        let days = [
+            day("1st", 2, 1.674, 0.458),
+            day("2nd", 3, 1.432, 0.335),
+            day("3rd", 3, 1.594, 0.271),
+            day("4th", 7, 1.354, 0.288),
+        ];
+        let r = one_way_anova_from_summaries(&days).unwrap();
+        assert_eq!(r.df, vec![3.0, 11.0]);
+        assert!((r.statistic - 0.77).abs() < 0.005, "F = {}", r.statistic);
+        assert!((r.p_value - 0.535).abs() < 0.0015, "p = {}", r.p_value);
+        assert_eq!(r.groups[0].min, None);
+    }
+
+    #[test]
+    fn from_values_and_from_their_summaries_the_tests_agree() {
+        let (a, b, c) = (
+            [1.0, 2.0, 4.0, 4.5],
+            [3.0, 5.0, 5.5, 7.0, 9.0],
+            [2.0, 2.5, 8.0],
+        );
+        let groups = [g("a", &a), g("b", &b), g("c", &c)];
+        let m: Vec<Moments<'_>> = groups.iter().map(Moments::of).collect();
+        let close = |x: TestResult, y: TestResult| {
+            (x.statistic - y.statistic).abs() < 1e-12
+                && (x.p_value - y.p_value).abs() < 1e-12
+                && x.df == y.df
+        };
+        let (ga, gb) = (&groups[0], &groups[1]);
+        assert!(close(
+            welch(ga, gb).unwrap(),
+            welch_from_summaries(&m[0], &m[1]).unwrap()
+        ));
+        assert!(close(
+            student(ga, gb).unwrap(),
+            student_from_summaries(&m[0], &m[1]).unwrap()
+        ));
+        assert!(close(
+            one_way_anova(&groups).unwrap(),
+            one_way_anova_from_summaries(&m).unwrap()
+        ));
+    }
+
+    #[test]
     fn a_summary_is_the_thesis_table_row() {
         let s = summarise(&g("control", &[1.0, 2.0, 3.0, 6.0])).unwrap();
-        assert_eq!((s.n, s.mean, s.min, s.max), (4, 3.0, 1.0, 6.0));
+        assert_eq!((s.n, s.mean, s.min, s.max), (4, 3.0, Some(1.0), Some(6.0)));
         // Σ(x − 3)² = 4 + 1 + 0 + 9 = 14 over n − 1 = 3.
         assert!((s.sd - (14.0_f64 / 3.0).sqrt()).abs() < 1e-15);
         assert_eq!(summarise(&g("one", &[2.5])).unwrap().sd, 0.0);
