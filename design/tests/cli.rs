@@ -583,3 +583,39 @@ fn stats_from_summaries_recompute_the_thesis_table_5_3() {
     let out = design(&["stats", "--summaries", bad.to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("median"));
 }
+
+#[test]
+fn the_thesis_chapter_5_p_values_recomputed_from_their_tables() {
+    // docs/thesis-notes.md has the table; each file is a table's printed rows.
+    let run = |file: &str, test: Option<&str>| -> (f64, f64) {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../deploy/palpation")
+            .join(file);
+        let mut args = vec!["stats", "--summaries", path.to_str().unwrap(), "--json"];
+        if let Some(t) = test {
+            args.extend(["--test", t]);
+        }
+        let v = json(&args);
+        (
+            v["statistic"].as_f64().unwrap(),
+            v["p_value"].as_f64().unwrap(),
+        )
+    };
+    // Table 5.5, stiffness: printed p < 0.00001. Reproduces.
+    let (t, p) = run("thesis-table-5.5-stiffness.json", None);
+    assert!(t > 12.0 && p < 1e-5, "t {t}, p {p}");
+    // Table 5.10, stiffness (n = 9 each): printed "0.000"; Welch's gives 0.060 and Student's
+    // 0.056, not significant at 0.05. Does not reproduce.
+    let (_, welch) = run("thesis-table-5.10-stiffness.json", None);
+    let (_, student) = run("thesis-table-5.10-stiffness.json", Some("student"));
+    assert!((welch - 0.060).abs() < 0.001 && (student - 0.056).abs() < 0.001);
+    // Table 5.8 as printed (day 1 mean 0.845) gives F ≈ 250: its total mean 0.108 needs day 1
+    // at 0.0845, and with that p = 0.59, against the printed 0.076. Neither reproduces.
+    let (f, p) = run("thesis-table-5.8.json", None);
+    assert!(f > 200.0 && p < 1e-6, "F {f}, p {p}");
+    let (_, p) = run("thesis-table-5.8-day1-0.0845.json", None);
+    assert!((p - 0.588).abs() < 0.002, "p {p}");
+    // Tables 5.4 and 5.9 print no p-value; both ANOVAs agree with the text (no dependence).
+    assert!(run("thesis-table-5.4.json", None).1 > 0.9);
+    assert!(run("thesis-table-5.9.json", None).1 > 0.5);
+}

@@ -1589,14 +1589,35 @@ mod tests {
             options(Role::Slave, 7, 0.5, Some(dir.path().join("s.mcap"))),
         );
         let m = m.unwrap();
+        let r = recording::read::read_recording(s.recording.as_ref().unwrap()).unwrap();
+        // The master sends one sample a period from its pairing on, numbered by its period:
+        // the first it sent is the first the slave recorded. (A fixed share of the 5 000
+        // periods failed whenever the machine stalled before the pairing: one CI run paired
+        // after 689 periods behind a 25 ms stall.)
+        let first = r
+            .periods
+            .iter()
+            .find_map(|p| p["remote_seq"].as_u64())
+            .expect("the slave received the master's samples");
+        // One packet (10 samples) may still be waiting in the packer at the end.
+        assert!(
+            m.samples_sent + 10 >= 5_000 - first,
+            "the master sent a sample every period from {first}: {m:?}"
+        );
+        // Each receives what the other sent, but what was in flight (5 ms, 50 samples, and a
+        // packet) when it stopped.
+        for (to, from) in [(&m, &s), (&s, &m)] {
+            assert!(
+                to.samples_received + 70 >= from.samples_sent && to.samples_lost == 0,
+                "received {} of {} sent: {to:?}",
+                to.samples_received,
+                from.samples_sent
+            );
+        }
         for summary in [&m, &s] {
             assert_eq!(summary.timing.periods, 5_000);
             assert_eq!(summary.sessions, 1, "{summary:?}");
-            assert!(
-                summary.samples_sent > 4_500,
-                "sent once paired: {summary:?}"
-            );
-            assert!(summary.samples_received > 4_000, "{summary:?}");
+            assert!(summary.samples_sent > 0, "{summary:?}");
             assert!(summary.engaged_periods > 0, "{summary:?}");
             assert!(
                 summary.transitions >= 2,
@@ -1613,7 +1634,6 @@ mod tests {
         assert_eq!(s.reason, None, "{s:?}");
         assert_eq!((s.periods_recorded, s.recorder_overflows), (5_000, 0));
         assert!(s.peak_contact_force_n.is_some());
-        let r = recording::read::read_recording(s.recording.as_ref().unwrap()).unwrap();
         assert!(r.finished);
         assert_eq!(r.periods.len(), 5_000);
         let to: Vec<&str> = r.events.iter().map(|e| e["to"].as_str().unwrap()).collect();
