@@ -1585,33 +1585,44 @@ mod tests {
         let (m, s) = run_pair(
             (a, Unwatched),
             (b, Unwatched),
-            options(Role::Master, 7, 0.5, None),
+            options(Role::Master, 7, 0.5, Some(dir.path().join("m.mcap"))),
             options(Role::Slave, 7, 0.5, Some(dir.path().join("s.mcap"))),
         );
         let m = m.unwrap();
-        let r = recording::read::read_recording(s.recording.as_ref().unwrap()).unwrap();
-        // The master sends one sample a period from its pairing on, numbered by its period:
-        // the first it sent is the first the slave recorded. (A fixed share of the 5 000
-        // periods failed whenever the machine stalled before the pairing: one CI run paired
-        // after 689 periods behind a 25 ms stall.)
-        let first = r
-            .periods
-            .iter()
-            .find_map(|p| p["remote_seq"].as_u64())
-            .expect("the slave received the master's samples");
-        // One packet (10 samples) may still be waiting in the packer at the end.
-        assert!(
-            m.samples_sent + 10 >= 5_000 - first,
-            "the master sent a sample every period from {first}: {m:?}"
-        );
-        // Each receives what the other sent, but what was in flight (5 ms, 50 samples, and a
-        // packet) when it stopped.
-        for (to, from) in [(&m, &s), (&s, &m)] {
+        let read = |s: &LiveSummary| {
+            recording::read::read_recording(s.recording.as_ref().unwrap()).unwrap()
+        };
+        let (rm, r) = (read(&m), read(&s));
+        // Each sends one sample a period from its pairing on, numbered by its period: the
+        // first it sent is the first the other recorded. (A fixed share of the 5 000 periods
+        // failed whenever the machine stalled before the pairing: one CI run paired after 689
+        // periods behind a 25 ms stall.)
+        let first_seen = |by: &recording::read::Recording| {
+            by.periods
+                .iter()
+                .find_map(|p| p["remote_seq"].as_u64())
+                .expect("samples from the peer")
+        };
+        let last_ns =
+            |r: &recording::read::Recording| r.periods.last().unwrap()["time_ns"].as_u64().unwrap();
+        // The stations start (and so end) a little apart; what one sent after the other
+        // stopped is not received.
+        let apart = last_ns(&rm).abs_diff(last_ns(&r)) / 100_000 + 1;
+        for (who, sender, seen_by, receiver) in [("master", &m, &r, &s), ("slave", &s, &rm, &m)] {
+            let first = first_seen(seen_by);
+            // One packet (10 samples) may still be waiting in the packer at the end.
             assert!(
-                to.samples_received + 70 >= from.samples_sent && to.samples_lost == 0,
-                "received {} of {} sent: {to:?}",
-                to.samples_received,
-                from.samples_sent
+                sender.samples_sent + 10 >= 5_000 - first,
+                "the {who} sent a sample every period from {first}: {sender:?}"
+            );
+            // All of it arrives, but what was in flight (5 ms: 50 samples, and a packet) and
+            // what came after the receiver stopped.
+            assert!(
+                receiver.samples_received + 60 + apart >= sender.samples_sent
+                    && receiver.samples_lost == 0,
+                "{} of the {who}'s {} samples arrived ({apart} periods apart): {receiver:?}",
+                receiver.samples_received,
+                sender.samples_sent
             );
         }
         for summary in [&m, &s] {
