@@ -394,11 +394,14 @@ pub struct ZenohLink {
 }
 
 /// How long after a pairing a station holds its samples back while the sample path is agreed
-/// (one query and its answer, across the network) before it falls back to Zenoh. Sent on
-/// Zenoh meanwhile, they would queue behind the TCP stream's retransmissions on a lossy link,
-/// and Zenoh drops what does not fit; held, they are never sent, so the peer does not count
-/// them lost (its count starts at the first sample it receives).
-pub const SAMPLE_PATH_WAIT: Duration = Duration::from_secs(2);
+/// (one query and its answer, across the network), and the master's query's timeout: it falls
+/// back to Zenoh only when the query has failed. Sent on Zenoh meanwhile, the samples would
+/// queue behind the TCP stream's retransmissions on a lossy link, and Zenoh drops what does not
+/// fit; held, they are never sent, so the peer does not count them lost (its count starts at
+/// the first sample it receives). 2 s was too short once under burst loss (profile B-GE: a
+/// lost burst costs TCP backed-off retransmissions): the pair spent part of a trial on Zenoh
+/// and measured a 184.5 ms round trip where the datagrams give 92.3 ms.
+pub const SAMPLE_PATH_WAIT: Duration = Duration::from_secs(5);
 
 /// Where a Zenoh callback leaves an [`Agreement`] for the link thread: a flag the link reads
 /// on every send and receive (one atomic load), and the agreement behind a lock taken only
@@ -593,7 +596,7 @@ impl ZenohLink {
             .session
             .get(key)
             .payload(offer.to_json())
-            .timeout(Duration::from_secs(5))
+            .timeout(SAMPLE_PATH_WAIT)
             .callback(move |reply| {
                 let Some(offer) = reply
                     .result()
