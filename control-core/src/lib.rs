@@ -37,6 +37,7 @@ pub mod ehts;
 pub mod error;
 pub mod forceps;
 pub mod measurement_rig;
+pub mod network_port;
 pub mod observer;
 pub mod passivity;
 pub mod period;

@@ -117,6 +117,8 @@ pub struct MasterWave {
     pub forward: f64,
     /// The force the channel puts on the master's motion, in slave units, `F_m` (N).
     pub force_n: f64,
+    /// The power entering the channel at this end, `F_m ẋ_m = (u_m² − v_m²)/2` (W).
+    pub power_w: f64,
 }
 
 impl WaveMaster {
@@ -140,9 +142,11 @@ impl WaveMaster {
     pub fn step(&mut self, velocity_m_s: f64, returning: f64, gain: f64) -> MasterWave {
         let b = self.params.impedance_n_s_m;
         let v = self.filter.step(returning * gain.clamp(0.0, 1.0));
+        let force_n = b * velocity_m_s - (2.0 * b).sqrt() * v;
         MasterWave {
             forward: (2.0 * b).sqrt() * velocity_m_s - v,
-            force_n: b * velocity_m_s - (2.0 * b).sqrt() * v,
+            force_n,
+            power_w: force_n * velocity_m_s,
         }
     }
 
@@ -170,6 +174,9 @@ pub struct SlaveWave {
     pub velocity_m_s: f64,
     /// The commanded position `x_sd`, its integral with drift correction (m).
     pub position_m: f64,
+    /// The power entering the channel at this end, `−F_s ẋ_sd = (v_s² − u_s²)/2` (W): the drift
+    /// correction moves `x_sd` outside it.
+    pub power_w: f64,
 }
 
 impl WaveSlave {
@@ -219,6 +226,7 @@ impl WaveSlave {
             returning: u - (2.0 / b).sqrt() * resisting_force_n,
             velocity_m_s: velocity,
             position_m: *x,
+            power_w: -resisting_force_n * velocity,
         }
     }
 

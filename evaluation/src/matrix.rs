@@ -57,15 +57,29 @@ pub struct Profile {
     /// The impairment in the compact form (`delay=50ms,jitter=10ms,loss=1%`); empty for none.
     #[serde(default)]
     pub impairment: String,
+    /// A named profile of `deploy/profiles/` (`toumai-satellite`) in place of `impairment`:
+    /// its model, and the data-age bound it implies ([`sim::scenario::named_profile_limits`]).
+    #[serde(default)]
+    pub profile: Option<String>,
 }
 
 impl Profile {
     /// The parsed impairment.
     ///
     /// # Errors
-    /// A refused profile.
+    /// A refused profile, an unknown name, or both forms given.
     pub fn parsed(&self) -> Result<ImpairmentProfile, MatrixError> {
-        parse_impairment(&self.id, &self.impairment)
+        let refused = |reason: String| MatrixError::Profile {
+            id: self.id.clone(),
+            reason,
+        };
+        match &self.profile {
+            Some(_) if !self.impairment.trim().is_empty() => {
+                Err(refused("give `impairment` or `profile`, not both".into()))
+            }
+            Some(name) => protocol::profiles::named(name).map_err(|e| refused(e.to_string())),
+            None => parse_impairment(&self.id, &self.impairment),
+        }
     }
 
     /// Whether the profile is a constant delay and nothing else (no jitter, loss or outage):
@@ -288,12 +302,28 @@ impl Matrix {
             .join(",")
     }
 
-    /// The profile's impairment with the task's added.
+    /// The profile's impairment with the task's added. A named profile takes only outages
+    /// from a task (its model is a file; the task's outage is scheduled on top of it).
     fn impairment(&self, p: &Profile, t: &Task) -> Result<ImpairmentProfile, MatrixError> {
-        parse_impairment(
-            &format!("{} with task {}", p.id, t.id),
-            &Self::impairment_text(p, t),
-        )
+        let id = format!("{} with task {}", p.id, t.id);
+        if p.profile.is_none() {
+            return parse_impairment(&id, &Self::impairment_text(p, t));
+        }
+        let mut named = p.parsed()?;
+        let extra = parse_impairment(&id, &t.extra_impairment)?;
+        let outages_only = ImpairmentProfile {
+            outages: extra.outages.clone(),
+            ..ImpairmentProfile::default()
+        };
+        if extra != outages_only {
+            return Err(MatrixError::Profile {
+                id,
+                reason: "a named profile takes only outages from a task's `extra_impairment`"
+                    .into(),
+            });
+        }
+        named.outages.extend(extra.outages);
+        Ok(named)
     }
 
     /// The cell whose name ([`Matrix::cell_name`]) is `name`.
@@ -327,7 +357,10 @@ impl Matrix {
             #[serde(skip_serializing_if = "Option::is_none")]
             travel_m: Option<f64>,
             operator: OperatorHand,
+            #[serde(skip_serializing_if = "String::is_empty")]
             impairment: String,
+            #[serde(skip_serializing_if = "Option::is_none")]
+            profile: Option<String>,
             seed: u64,
             compensation: Compensation,
         }
@@ -345,6 +378,16 @@ impl Matrix {
                 ),
             });
         }
+        if p.profile.is_some() && !t.extra_impairment.trim().is_empty() {
+            return Err(MatrixError::Shape {
+                field: "cell",
+                reason: format!(
+                    "{:?} adds an impairment to the named profile {:?}, which a scenario's \
+                     `profile` cannot carry",
+                    t.id, p.id
+                ),
+            });
+        }
         toml::to_string(&Scenario {
             instrument: t.instrument,
             environment: t.environment,
@@ -354,6 +397,7 @@ impl Matrix {
             travel_m: t.travel_m,
             operator: t.operator,
             impairment: Self::impairment_text(p, t),
+            profile: p.profile.clone(),
             seed: cell.seed,
             compensation: m.compensation,
         })
@@ -404,12 +448,18 @@ impl Matrix {
             rig.travel_m = travel;
         }
         rig.operator_hand = t.operator;
+        let impairment = self.impairment(p, t)?;
+        let limits = if p.profile.is_some() {
+            sim::scenario::named_profile_limits(&impairment, SafetyLimits::default())
+        } else {
+            SafetyLimits::default()
+        };
         Ok(VirtualTrial {
             rig,
             compensation: m.compensation,
             passivity: PassivityConfig::default(),
-            impairment: self.impairment(p, t)?,
-            limits: SafetyLimits::default(),
+            impairment,
+            limits,
             seconds: self.seconds,
             settle_s: self.settle_s,
             seed: cell.seed,
@@ -554,6 +604,64 @@ mod tests {
     }
 
     #[test]
+    fn a_named_profile_cell_is_the_scenario_it_writes_with_the_profile_s_data_age_bound() {
+        let text = SMALL.replace(
+            "impairment = \"delay=10ms\"",
+            "profile = \"toumai-satellite\"",
+        );
+        let m = Matrix::from_toml(&text).unwrap();
+        let cell = m.cells()[0];
+        let virtual_trial = m.trial(&cell).unwrap();
+        assert_eq!(
+            virtual_trial.impairment,
+            protocol::profiles::named("toumai-satellite").unwrap()
+        );
+        assert_eq!(virtual_trial.limits.expected_round_trip_s, Some(0.632));
+        let scenario = m.scenario_toml(&cell).unwrap();
+        assert!(
+            scenario.contains("profile = \"toumai-satellite\""),
+            "{scenario}"
+        );
+        let live = sim::scenario::Scenario::from_toml(&scenario)
+            .unwrap()
+            .virtual_trial()
+            .unwrap();
+        assert_eq!(live.impairment, virtual_trial.impairment);
+        assert_eq!(live.limits, virtual_trial.limits);
+        // A task's outage is scheduled on top of the named model; anything else is refused.
+        let outage = text.replace(
+            "environment = \"soft\"",
+            "environment = \"soft\"\nextra_impairment = \"outage=5s+300ms\"",
+        );
+        let m = Matrix::from_toml(&outage).unwrap();
+        let t = m.trial(&m.cells()[0]).unwrap();
+        assert_eq!(t.impairment.outages.len(), 1);
+        assert_eq!(t.impairment.delay_ms, virtual_trial.impairment.delay_ms);
+        assert!(m.scenario_toml(&m.cells()[0]).is_err(), "not one scenario");
+        let err = Matrix::from_toml(&outage.replace("outage=5s+300ms", "loss=1%"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("only outages"), "{err}");
+        let both = text.replace(
+            "profile = \"toumai-satellite\"",
+            "profile = \"toumai-satellite\"\nimpairment = \"delay=5ms\"",
+        );
+        assert!(
+            Matrix::from_toml(&both)
+                .unwrap_err()
+                .to_string()
+                .contains("not both")
+        );
+        let unknown = text.replace("toumai-satellite", "mars-relay");
+        assert!(
+            Matrix::from_toml(&unknown)
+                .unwrap_err()
+                .to_string()
+                .contains("mars-relay")
+        );
+    }
+
+    #[test]
     fn a_bad_matrix_names_the_field_and_the_reason() {
         let err = |text: &str| Matrix::from_toml(text).unwrap_err().to_string();
         assert!(
@@ -574,6 +682,7 @@ mod tests {
         let p = |text: &str| Profile {
             id: "p".into(),
             impairment: text.into(),
+            profile: None,
         };
         assert_eq!(p("delay=50ms").constant_delay_ms().unwrap(), Some(50.0));
         assert_eq!(p("").constant_delay_ms().unwrap(), Some(0.0));

@@ -47,7 +47,7 @@ pub enum ReportError {
 }
 
 /// The columns of `cells.csv`, in order.
-pub const CSV_HEADER: [&str; 26] = [
+pub const CSV_HEADER: [&str; 27] = [
     "method",
     "profile",
     "task",
@@ -74,6 +74,7 @@ pub const CSV_HEADER: [&str; 26] = [
     "environment_stiffness_n_per_m",
     "stiffness_ratio",
     "slave_safe_hold_s",
+    "channel_energy_min_j",
 ];
 
 /// `stable`, or what ended the trial: which station faulted and why, a sustained oscillation
@@ -143,6 +144,7 @@ pub fn write_csv(matrix: &Matrix, results: &[CellResult], out: &Path) -> Result<
             opt(m.environment_stiffness_n_per_m),
             opt(m.stiffness_ratio),
             m.slave_safe_hold_s.to_string(),
+            m.channel_energy_min_j.to_string(),
         ])?;
     }
     w.flush().map_err(|source| ReportError::Io {
@@ -164,6 +166,9 @@ struct Summary {
     packets_per_s: f64,
     below_zero_s: f64,
     stiffness_ratio: Option<f64>,
+    /// The worst over the seeds.
+    peak_tip_n: f64,
+    channel_min_j: f64,
 }
 
 impl Summary {
@@ -180,6 +185,9 @@ fn summaries(results: &[CellResult]) -> BTreeMap<(usize, usize, usize), Summary>
         let s = out
             .entry((r.cell.task, r.cell.profile, r.cell.method))
             .or_default();
+        if s.runs == 0 {
+            s.channel_min_j = f64::INFINITY;
+        }
         s.runs += 1;
         s.stable += usize::from(m.stable);
         s.position_pct += 100.0 * m.position_rms_error_aligned_m / m.motion_amplitude_m.max(1e-12);
@@ -188,6 +196,8 @@ fn summaries(results: &[CellResult]) -> BTreeMap<(usize, usize, usize), Summary>
         s.packet_reduction += m.packet_reduction;
         s.packets_per_s += m.packets_per_s;
         s.below_zero_s += m.passivity_below_zero_s;
+        s.peak_tip_n = s.peak_tip_n.max(m.peak_tip_force_n);
+        s.channel_min_j = s.channel_min_j.min(m.channel_energy_min_j);
         s.stiffness_ratio = match (s.stiffness_ratio, m.stiffness_ratio) {
             (Some(a), Some(b)) => Some(a + b),
             (None, b) => b,
@@ -239,6 +249,8 @@ pub fn write_report(
     );
     md.push_str("## What the matrix answers\n\n");
     answers(matrix, &sums, &mut md)?;
+    recommendation(matrix, &sums, &mut md);
+    channel_answer(matrix, &sums, &mut md);
     md.push_str("\n## Per task\n\n");
     md.push_str(
         "Each entry: the aligned position error as % of the motion amplitude / the normalised \
@@ -281,6 +293,92 @@ pub fn write_report(
         path: path.display().to_string(),
         source,
     })
+}
+
+/// The recommendation table: for each profile and operator hand, the method to use, the one
+/// with the lowest mean aligned position error over the hand's contact tasks among the methods
+/// (without a deadband) stable in every one of their cells, with its normalised force error
+/// and the worst tip force of those cells.
+fn recommendation(
+    matrix: &Matrix,
+    sums: &BTreeMap<(usize, usize, usize), Summary>,
+    md: &mut String,
+) {
+    let hands = hands(matrix);
+    md.push_str(
+        "\n## The recommendation\n\nFor each profile and operator hand: the method with the \
+         lowest mean aligned position error over the hand's contact tasks, among the methods \
+         stable in every one of their cells; its aligned position error (% of the motion), \
+         normalised force error, and worst tip force (N). `—` when no method is stable in all \
+         of them.\n\n| profile |",
+    );
+    for hand in &hands {
+        let _ = write!(md, " {} |", hand.preset_name().unwrap_or("custom hand"));
+    }
+    md.push('\n');
+    md.push_str(&"|---".repeat(hands.len() + 1));
+    md.push_str("|\n");
+    for (p, profile) in matrix.profiles.iter().enumerate() {
+        let _ = write!(md, "| {} |", profile.id);
+        for hand in &hands {
+            let tasks: Vec<usize> = (0..matrix.tasks.len())
+                .filter(|&t| {
+                    let task = &matrix.tasks[t];
+                    task.operator == *hand
+                        && task.environment != RigEnvironment::Free
+                        && task.extra_impairment.is_empty()
+                })
+                .collect();
+            let best = plain_methods(matrix)
+                .into_iter()
+                .filter_map(|m| {
+                    let s: Vec<Summary> = tasks
+                        .iter()
+                        .filter_map(|&t| sums.get(&(t, p, m)).copied())
+                        .collect();
+                    (!s.is_empty() && s.iter().all(Summary::all_stable)).then(|| {
+                        let n = s.len() as f64;
+                        (
+                            s.iter().map(|s| s.position_pct).sum::<f64>() / n,
+                            s.iter().map(|s| s.force_normalised).sum::<f64>() / n,
+                            s.iter().map(|s| s.peak_tip_n).fold(0.0, f64::max),
+                            m,
+                        )
+                    })
+                })
+                .min_by(|a, b| a.0.total_cmp(&b.0));
+            let _ = match best {
+                Some((pos, force, tip, m)) => write!(
+                    md,
+                    " `{}` {pos:.1} % / {force:.2} / {tip:.2} N |",
+                    matrix.methods[m].name
+                ),
+                None => write!(md, " — |"),
+            };
+        }
+        md.push('\n');
+    }
+}
+
+/// The network two-port's observer, per method: its lowest value over every cell.
+fn channel_answer(
+    matrix: &Matrix,
+    sums: &BTreeMap<(usize, usize, usize), Summary>,
+    md: &mut String,
+) {
+    md.push_str(
+        "\n**The network two-port** (`docs/network-passivity.md`): the lowest channel observer \
+         `W` over every cell, per method (J; below zero, the channel delivered energy the peer \
+         had not put in, or had not yet: energy in flight counts as a deficit).\n\n",
+    );
+    for (m, method) in matrix.methods.iter().enumerate() {
+        let min = sums
+            .iter()
+            .filter(|((_, _, mi), _)| *mi == m)
+            .map(|(_, s)| s.channel_min_j)
+            .fold(f64::INFINITY, f64::min);
+        let _ = writeln!(md, "- `{}`: {min:.3e} J", method.name);
+    }
 }
 
 /// The constant-delay profiles, by delay: `(delay_ms, profile index)`.

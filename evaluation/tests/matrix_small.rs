@@ -98,6 +98,8 @@ fn the_small_matrix_is_deterministic_and_its_headline_claims_hold() {
         "Stable at 400 ms one way with 5 % loss",
         "Perceptual deadband, k = 10 %",
         "Against the literature",
+        "The recommendation",
+        "The network two-port",
     ] {
         assert!(report.contains(section), "{section}:\n{report}");
     }

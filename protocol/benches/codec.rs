@@ -19,6 +19,7 @@ fn sample(dof: usize) -> Sample {
         force: Axes::new(&v).expect("valid"),
         reference: None,
         energy_j: Some(Axes::new(&v).expect("valid")),
+        channel_energy_j: Some(Axes::new(&v).expect("valid")),
         wave: None,
         ..Sample::zeros(dof)
     }

@@ -16,7 +16,7 @@ use thiserror::Error;
 /// The frame magic: `"TH"`.
 pub const MAGIC: [u8; 2] = *b"TH";
 /// The protocol version this crate speaks.
-pub const PROTOCOL_VERSION: u8 = 3;
+pub const PROTOCOL_VERSION: u8 = 4;
 /// Most degrees of freedom a sample carries.
 pub const MAX_DOF: usize = 6;
 /// Largest frame accepted or produced (bytes).
@@ -215,8 +215,12 @@ pub struct Sample {
     pub force: Axes,
     /// The slave's reference, from a master that computes it (the CDOB).
     pub reference: Option<SlaveReference>,
-    /// Cumulative energy per axis (J), for passivity observers.
+    /// Cumulative energy per axis (J) that entered the sender's device port, for the peer's
+    /// device-port passivity observer (`control_core::passivity`).
     pub energy_j: Option<Axes>,
+    /// Cumulative energy per axis (J) that entered the network two-port at the sender's end,
+    /// for the peer's channel observer (`control_core::network_port`; version 4 on).
+    pub channel_energy_j: Option<Axes>,
     /// The sender's outgoing wave variable per axis (√(N·s/m)·m/s, i.e. √W), when the channel
     /// runs wave variables: the forward wave `u` from a master, the returning wave `v` from a
     /// slave (`control_core::wave`).
@@ -239,6 +243,7 @@ impl Sample {
             force: Axes::zeros(dof),
             reference: None,
             energy_j: None,
+            channel_energy_j: None,
             wave: None,
             flags: SafetyFlags::default(),
         }
@@ -249,6 +254,7 @@ impl Sample {
     pub fn dof(&self) -> Option<usize> {
         let n = self.position.dof();
         let optional_ok = self.energy_j.is_none_or(|a| a.dof() == n)
+            && self.channel_energy_j.is_none_or(|a| a.dof() == n)
             && self.wave.is_none_or(|a| a.dof() == n)
             && self.reference.is_none_or(|r| r.dof() == Some(n));
         (self.velocity.dof() == n && self.force.dof() == n && optional_ok).then_some(n)
@@ -256,7 +262,7 @@ impl Sample {
 
     fn first_non_finite(&self) -> Option<&'static str> {
         let r = self.reference.as_ref();
-        let fields: [(&'static str, Option<&Axes>); 8] = [
+        let fields: [(&'static str, Option<&Axes>); 9] = [
             ("position", Some(&self.position)),
             ("velocity", Some(&self.velocity)),
             ("force", Some(&self.force)),
@@ -264,6 +270,7 @@ impl Sample {
             ("reference.position", r.map(|r| &r.position)),
             ("reference.velocity", r.map(|r| &r.velocity)),
             ("energy_j", self.energy_j.as_ref()),
+            ("channel_energy_j", self.channel_energy_j.as_ref()),
             ("wave", self.wave.as_ref()),
         ];
         fields
@@ -685,6 +692,7 @@ impl SampleReader<'_> {
         self.axes_into(&mut out.force)?;
         self.option_reference_into(&mut out.reference)?;
         self.option_axes_into(&mut out.energy_j)?;
+        self.option_axes_into(&mut out.channel_energy_j)?;
         self.option_axes_into(&mut out.wave)?;
         out.flags = SafetyFlags(self.byte()?);
         Some(())
@@ -812,6 +820,7 @@ mod tests {
             force: Axes::new(&[1.5, 0.0, 0.0]).unwrap(),
             reference: None,
             energy_j: Some(Axes::new(&[0.0, 0.125, 0.0]).unwrap()),
+            channel_energy_j: Some(Axes::new(&[0.5, 0.0, 0.0]).unwrap()),
             wave: Some(Axes::new(&[0.25, 0.0, -0.5]).unwrap()),
             flags: SafetyFlags(SafetyFlags::ENGAGED),
         }
@@ -834,7 +843,7 @@ mod tests {
         let n = encode(0x0102_0304, &Message::Sample(sample_3dof()), &mut buf).unwrap();
         assert_eq!(
             hex(&buf[..n]),
-            "5448030104030201\
+            "5448040104030201\
              07\
              fb94ebdc03\
              05\
@@ -844,6 +853,7 @@ mod tests {
              03000000000000f83f00000000000000000000000000000000\
              00\
              01030000000000000000000000000000c03f0000000000000000\
+             0103000000000000e03f00000000000000000000000000000000\
              0103000000000000d03f0000000000000000000000000000e0bf\
              01"
         );
@@ -856,13 +866,13 @@ mod tests {
             &mut buf,
         )
         .unwrap();
-        assert_eq!(hex(&buf[..n]), "5448030401000000ac0205");
+        assert_eq!(hex(&buf[..n]), "5448040401000000ac0205");
         let control = ControlMessage {
             seq: 2,
             command: ControlCommand::EStop,
         };
         let n = encode(1, &Message::Control(control), &mut buf).unwrap();
-        assert_eq!(hex(&buf[..n]), "54480305010000000202");
+        assert_eq!(hex(&buf[..n]), "54480405010000000202");
     }
 
     #[test]
@@ -1026,23 +1036,27 @@ mod tests {
                 proptest::option::of((axes_strategy(dof), axes_strategy(dof), axes_strategy(dof))),
                 proptest::option::of(axes_strategy(dof)),
                 proptest::option::of(axes_strategy(dof)),
+                proptest::option::of(axes_strategy(dof)),
             )
-                .prop_map(|((seq, t, echo, hold, flags), p, v, f, r, e, w)| Sample {
-                    seq,
-                    sender_time_ns: t,
-                    echo_seq: echo,
-                    echo_hold_ns: hold,
-                    position: p,
-                    velocity: v,
-                    force: f,
-                    reference: r.map(|(acceleration, position, velocity)| SlaveReference {
-                        acceleration,
-                        position,
-                        velocity,
-                    }),
-                    energy_j: e,
-                    wave: w,
-                    flags: SafetyFlags(flags),
+                .prop_map(|((seq, t, echo, hold, flags), p, v, f, r, e, c, w)| {
+                    Sample {
+                        seq,
+                        sender_time_ns: t,
+                        echo_seq: echo,
+                        echo_hold_ns: hold,
+                        position: p,
+                        velocity: v,
+                        force: f,
+                        reference: r.map(|(acceleration, position, velocity)| SlaveReference {
+                            acceleration,
+                            position,
+                            velocity,
+                        }),
+                        energy_j: e,
+                        channel_energy_j: c,
+                        wave: w,
+                        flags: SafetyFlags(flags),
+                    }
                 })
         })
     }

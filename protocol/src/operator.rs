@@ -554,7 +554,7 @@ mod tests {
         let env = key(1).sign(STATION, &ack(2), "ws", 5).unwrap();
         let hex: String = env.iter().map(|b| format!("{b:02x}")).collect();
         // "THOC", version 1, origin "ws" (2 bytes), issued 5 (u64 LE), frame length 10 (u16
-        // LE), then the frame: "TH", protocol 3, kind Control (5), pair 1 (u32 LE), seq 2
+        // LE), then the frame: "TH", protocol 4, kind Control (5), pair 1 (u32 LE), seq 2
         // (varint), AcknowledgeFault (variant 3); then the 32-byte MAC.
         let head = concat!(
             "54484f43",
@@ -564,7 +564,7 @@ mod tests {
             "0500000000000000",
             "0a00",
             "5448",
-            "03",
+            "04",
             "05",
             "01000000",
             "02",

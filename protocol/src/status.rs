@@ -126,8 +126,13 @@ pub struct TrackingStatus {
     pub remote_force_n: f64,
     /// Largest |force estimate| in the interval (N).
     pub peak_force_n: f64,
-    /// The passivity observer's energy, latest (J).
+    /// The device-port passivity observer's energy, latest (J).
     pub passivity_observer_j: f64,
+    /// The network two-port's observer at this end, latest (J; `control_core::network_port`).
+    pub channel_observer_j: f64,
+    /// Its lowest value since the station started (J, at most 0): below zero, the channel
+    /// has generated energy.
+    pub channel_energy_min_j: f64,
 }
 
 /// The recorder's health.
@@ -149,7 +154,7 @@ pub struct RecorderStatus {
 }
 
 /// The current schema version.
-pub const STATUS_SCHEMA: u32 = 4;
+pub const STATUS_SCHEMA: u32 = 5;
 
 impl StationStatus {
     /// A complete status as a station would publish it, for tests here and in other crates.
@@ -189,6 +194,8 @@ impl StationStatus {
                 remote_force_n: -0.3,
                 peak_force_n: 0.4,
                 passivity_observer_j: 1e-5,
+                channel_observer_j: 2e-5,
+                channel_energy_min_j: -1e-6,
             },
             recorder: Some(RecorderStatus {
                 file: "recordings/t1-slave.mcap".into(),

@@ -42,6 +42,7 @@ fn record(period: u64) -> PeriodRecord {
         cdob_round_trip_ticks: None,
         passivity_observer_j: 1e-6 * t,
         passivity_damping_n_s_m: 0.0,
+        channel_observer_j: 1e-6 * t,
         true_position_m: Some(q * 1.001),
         contact_force_n: Some(480.0 * q),
     }

@@ -73,6 +73,10 @@ pub struct PeriodRecord {
     pub passivity_observer_j: f64,
     /// Damping the passivity controller added this period (N·s/m), zero when off.
     pub passivity_damping_n_s_m: f64,
+    /// The network two-port's observer at this end (J): what the peer put into the channel
+    /// minus what it delivered here; negative means the channel generated energy
+    /// (`control_core::network_port`).
+    pub channel_observer_j: f64,
     /// A simulated device's true position (m); absent on hardware.
     pub true_position_m: Option<f64>,
     /// A simulated slave's true tip (contact) force (N); absent otherwise.
@@ -129,6 +133,7 @@ pub const PERIOD_FIELDS: &[(&str, FieldType)] = &[
     ("cdob_round_trip_ticks", FieldType::OptionalNumber),
     ("passivity_observer_j", FieldType::Number),
     ("passivity_damping_n_s_m", FieldType::Number),
+    ("channel_observer_j", FieldType::Number),
     ("true_position_m", FieldType::OptionalNumber),
     ("contact_force_n", FieldType::OptionalNumber),
 ];
@@ -328,6 +333,7 @@ pub(crate) fn example_record(period: u64) -> PeriodRecord {
         cdob_round_trip_ticks: None,
         passivity_observer_j: 1e-6,
         passivity_damping_n_s_m: 0.0,
+        channel_observer_j: -2e-6,
         true_position_m: Some(1.01e-3),
         contact_force_n: None,
     }

@@ -62,6 +62,10 @@ struct RunArgs {
     /// Prints JSON instead of a table.
     #[arg(long)]
     json: bool,
+    /// Writes the trial's 1 kHz trace to this CSV file: positions, forces, tip force, the
+    /// channel observer at each end, and the safety states.
+    #[arg(long)]
+    trace: Option<PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -156,6 +160,47 @@ fn live_metrics(
     Ok(())
 }
 
+/// Runs `trial`, writing every tenth pair period (1 kHz) to the CSV file `path`.
+fn run_traced(
+    trial: &sim::trial::VirtualTrial,
+    path: &std::path::Path,
+) -> Result<sim::trial::TrialMetrics> {
+    use std::io::Write;
+    let file =
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut out = std::io::BufWriter::new(file);
+    writeln!(
+        out,
+        "time_s,master_position_m,slave_position_m,master_force_n,slave_force_n,contact_force_n,master_channel_j,slave_channel_j,master_state,slave_state"
+    )?;
+    let mut written: std::io::Result<()> = Ok(());
+    let mut period = 0_u64;
+    let metrics = sim::trial::run_traced(trial, &sim::trial::Schedule::Nominal, &mut |p| {
+        period += 1;
+        if period % 10 == 1 && written.is_ok() {
+            written = writeln!(
+                out,
+                "{},{},{},{},{},{},{},{},{},{}",
+                p.time_s,
+                p.master_position_m,
+                p.slave_position_m,
+                p.master_force_n,
+                p.slave_force_n,
+                p.contact_force_n,
+                p.master_channel_j,
+                p.slave_channel_j,
+                p.master_state.as_str(),
+                p.slave_state.as_str()
+            );
+        }
+    })
+    .context("running the trial")?;
+    written
+        .and_then(|()| out.flush())
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(metrics)
+}
+
 fn read_matrix(path: &std::path::Path) -> Result<evaluation::matrix::Matrix> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("reading the matrix {}", path.display()))?;
@@ -219,6 +264,7 @@ fn main() -> Result<()> {
         seed,
         seconds,
         json,
+        trace,
     } = match Cli::parse().command {
         Command::Run(args) => args,
         Command::LiveMetrics {
@@ -271,7 +317,10 @@ fn main() -> Result<()> {
         s.seconds = seconds;
     }
     let trial = s.virtual_trial().context("building the trial")?;
-    let m = sim::trial::run(&trial).context("running the trial")?;
+    let m = match &trace {
+        None => sim::trial::run(&trial).context("running the trial")?,
+        Some(path) => run_traced(&trial, path)?,
+    };
     if json {
         println!("{}", serde_json::to_string_pretty(&m)?);
         return Ok(());
@@ -343,8 +392,12 @@ fn main() -> Result<()> {
         );
     }
     println!(
-        "  passivity observer           min {:.2e} J, below zero {:.3} s; controller dissipated {:.2e} J (peak {:.1} N·s/m)",
+        "  device-port observer         min {:.2e} J, below zero {:.3} s; controller dissipated {:.2e} J (peak {:.1} N·s/m)",
         m.passivity_min_j, m.passivity_below_zero_s, m.damping_energy_j, m.peak_damping_n_s_m
+    );
+    println!(
+        "  channel observer             min {:.2e} J (the network two-port)",
+        m.channel_energy_min_j
     );
     println!(
         "  packets                      {:.0}/s per direction ({:.1} % saved)",

@@ -27,8 +27,9 @@
 use recording::read::{JsonObject, Recording};
 use serde::Serialize;
 
-/// Largest lag searched for the aligned error (s).
-const MAX_ALIGNMENT_S: f64 = 0.4;
+/// Largest lag searched for the aligned error (s): beyond the one-way delay of the longest
+/// named profile (`analog-1`, 390 ms plus a Pareto tail).
+const MAX_ALIGNMENT_S: f64 = 1.0;
 /// A sample is in contact above this true contact force (N).
 const CONTACT_N: f64 = 0.01;
 /// Fewest samples in contact a stiffness is estimated from.

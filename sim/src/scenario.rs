@@ -171,16 +171,11 @@ impl Scenario {
             EhtsChoice::Rigid => plant::ehts_line::EhtsModel::Ideal,
         };
         let impairment = self.impairment_profile()?;
-        let mut limits = self.safety;
-        // A named profile says how old its data will be: the data-age bound is its round trip at
-        // the 99.9th percentile, unless the scenario sets one (`[safety]
-        // expected_round_trip_s`). Measured at pairing instead, a long link's tail would hold the
-        // pair, and a round trip past `max_data_age_s` (the ISS's) would never engage.
-        // A profile with no delay (N0) leaves the bound to be measured at pairing.
-        let round_trip_s = 2.0 * impairment.one_way_p999_ms() / 1e3;
-        if self.profile.is_some() && limits.expected_round_trip_s.is_none() && round_trip_s > 0.0 {
-            limits.expected_round_trip_s = Some(round_trip_s);
-        }
+        let limits = if self.profile.is_some() {
+            named_profile_limits(&impairment, self.safety)
+        } else {
+            self.safety
+        };
         Ok(VirtualTrial {
             rig,
             compensation: self.compensation,
@@ -193,6 +188,23 @@ impl Scenario {
             deadband: self.deadband,
         })
     }
+}
+
+/// The safety limits of a trial on a named profile: its data-age bound is the profile's round
+/// trip at the 99.9th percentile, unless `limits` sets one (`[safety] expected_round_trip_s`).
+/// Measured at pairing instead, a long link's tail would hold the pair, and a round trip past
+/// `max_data_age_s` (the ISS's) would never engage. A profile with no delay (N0) leaves the
+/// bound to be measured at pairing.
+#[must_use]
+pub fn named_profile_limits(
+    impairment: &ImpairmentProfile,
+    mut limits: SafetyLimits,
+) -> SafetyLimits {
+    let round_trip_s = 2.0 * impairment.one_way_p999_ms() / 1e3;
+    if limits.expected_round_trip_s.is_none() && round_trip_s > 0.0 {
+        limits.expected_round_trip_s = Some(round_trip_s);
+    }
+    limits
 }
 
 #[cfg(test)]

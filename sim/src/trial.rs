@@ -17,7 +17,10 @@
 //!   `passivity_below_zero_s`: how long either port's `W` was negative (the observer runs and is
 //!   counted whether or not its controller acts);
 //! - `damping_energy_j`: the energy the passivity controllers dissipated, `Σ |f_pc v| T` over
-//!   both ports, and `peak_damping_n_s_m`: the largest damping either applied.
+//!   both ports, and `peak_damping_n_s_m`: the largest damping either applied;
+//! - `channel_energy_min_j`: the lowest observer `W` of either end of the network two-port
+//!   (J, [`control_core::network_port`]), with each method's own power variables: the same
+//!   port for every method, where `passivity_min_j` watches the devices' ports.
 //!
 //! ## The perceptual deadband
 //! With a [`SampleDeadband`], each station sends a period's sample only when its position,
@@ -226,6 +229,8 @@ pub struct TrialMetrics {
     pub damping_energy_j: f64,
     /// Largest damping a passivity controller applied (N·s/m).
     pub peak_damping_n_s_m: f64,
+    /// Lowest observer of either end of the network two-port (J).
+    pub channel_energy_min_j: f64,
     /// Stiffness the operator felt in contact (N/m), if the task makes contact.
     pub transmitted_stiffness_n_per_m: Option<f64>,
     /// The environment's stiffness the slave met (N/m), likewise.
@@ -309,6 +314,7 @@ impl<D: Device, L: Link> Station<D, L> {
 #[derive(Debug, Clone, Copy)]
 struct PassivityStats {
     min_j: f64,
+    channel_min_j: f64,
     below_zero_s: f64,
     damping_energy_j: f64,
     peak_damping_n_s_m: f64,
@@ -318,6 +324,7 @@ impl Default for PassivityStats {
     fn default() -> Self {
         Self {
             min_j: f64::INFINITY,
+            channel_min_j: f64::INFINITY,
             below_zero_s: 0.0,
             damping_energy_j: 0.0,
             peak_damping_n_s_m: 0.0,
@@ -330,6 +337,7 @@ impl PassivityStats {
     fn add(&mut self, out: &station_runtime::core::PeriodOutput, dt: f64) {
         let p = &out.passivity;
         self.min_j = self.min_j.min(p.observer_j);
+        self.channel_min_j = self.channel_min_j.min(out.channel_observer_j);
         self.damping_energy_j += (p.force_n * out.local.velocity_m_s[0]).abs() * dt;
         self.peak_damping_n_s_m = self.peak_damping_n_s_m.max(p.damping_n_s_m);
     }
@@ -407,6 +415,43 @@ pub fn run(trial: &VirtualTrial) -> Result<TrialMetrics, SimError> {
 /// [`SimError`] for refused parameters, or a replayed schedule whose times are not finite and
 /// ascending.
 pub fn run_on(trial: &VirtualTrial, schedule: &Schedule) -> Result<TrialMetrics, SimError> {
+    run_traced(trial, schedule, &mut |_| {})
+}
+
+/// One pair period as [`run_traced`] reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TracePoint {
+    /// Virtual time (s).
+    pub time_s: f64,
+    /// The master's and the slave's true positions (m).
+    pub master_position_m: f64,
+    /// See `master_position_m`.
+    pub slave_position_m: f64,
+    /// The master's and the slave's external force estimates (N).
+    pub master_force_n: f64,
+    /// See `master_force_n`.
+    pub slave_force_n: f64,
+    /// The slave's true tip force (N).
+    pub contact_force_n: f64,
+    /// The network two-port's observer at the master's and the slave's ends (J).
+    pub master_channel_j: f64,
+    /// See `master_channel_j`.
+    pub slave_channel_j: f64,
+    /// The supervisors' states.
+    pub master_state: SafetyState,
+    /// See `master_state`.
+    pub slave_state: SafetyState,
+}
+
+/// [`run_on`], handing `trace` every pair period.
+///
+/// # Errors
+/// As [`run_on`].
+pub fn run_traced(
+    trial: &VirtualTrial,
+    schedule: &Schedule,
+    trace: &mut dyn FnMut(&TracePoint),
+) -> Result<TrialMetrics, SimError> {
     if let Schedule::Replayed { master_s, slave_s } = schedule {
         for times in [master_s, slave_s] {
             if times.is_empty()
@@ -495,6 +540,18 @@ pub fn run_on(trial: &VirtualTrial, schedule: &Schedule) -> Result<TrialMetrics,
         let q_s = slave.core.device().true_position_m();
         let contact = slave.core.device().contact_force_n();
         finite &= q_m.is_finite() && q_s.is_finite() && contact.is_finite();
+        trace(&TracePoint {
+            time_s: now_s,
+            master_position_m: q_m,
+            slave_position_m: q_s,
+            master_force_n: m.local.force_n[0],
+            slave_force_n: s.local.force_n[0],
+            contact_force_n: contact,
+            master_channel_j: m.channel_observer_j,
+            slave_channel_j: s.channel_observer_j,
+            master_state: m.state,
+            slave_state: s.state,
+        });
         if release_s.is_some_and(|r| now_s >= r) {
             let from = *released_at_m.get_or_insert(q_m);
             let excursion = release_excursion_m.get_or_insert(0.0);
@@ -578,6 +635,11 @@ pub fn run_on(trial: &VirtualTrial, schedule: &Schedule) -> Result<TrialMetrics,
         passivity_below_zero_s: passivity.below_zero_s,
         damping_energy_j: passivity.damping_energy_j,
         peak_damping_n_s_m: passivity.peak_damping_n_s_m,
+        channel_energy_min_j: if passivity.channel_min_j.is_finite() {
+            passivity.channel_min_j
+        } else {
+            0.0
+        },
         transmitted_stiffness_n_per_m: metrics.transmitted_stiffness_n_per_m,
         environment_stiffness_n_per_m: metrics.environment_stiffness_n_per_m,
         stiffness_ratio: metrics.stiffness_ratio(scaling.alpha, scaling.beta),

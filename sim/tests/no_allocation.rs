@@ -1,5 +1,5 @@
-//! A station's control period allocates nothing: `StationCore::step` for both roles and both
-//! compensation methods, with remote samples arriving, under a counting global allocator.
+//! A station's control period allocates nothing: `StationCore::step` for both roles and every
+//! compensation method, with remote samples arriving, under a counting global allocator.
 
 use alloc_counter::allocations;
 use control_core::SamplePeriod;
@@ -17,15 +17,8 @@ static GLOBAL: alloc_counter::Counting = alloc_counter::Counting;
 fn the_station_period_does_not_allocate() {
     let dt = SamplePeriod::THESIS.as_secs();
     let mut cores_run = 0;
-    for cdob in [false, true] {
-        let compensation = if cdob {
-            Compensation::Cdob(station_runtime::compensation::cdob::Params {
-                cutoff_rad_s: 1000.0,
-                rebase_rad_s: 2.0,
-            })
-        } else {
-            Compensation::None(Default::default())
-        };
+    for method in ["none", "cdob", "tdpa", "wave"] {
+        let compensation = Compensation::from_name(method).unwrap();
         let (mut master, mut slave) = simulated_cores(
             &RigConfig::thesis(Instrument::Forceps, RigEnvironment::Soft),
             compensation,
@@ -55,8 +48,8 @@ fn the_station_period_does_not_allocate() {
         assert_eq!(
             allocations() - before,
             0,
-            "the station period allocated (cdob: {cdob})"
+            "the station period allocated ({method})"
         );
     }
-    assert_eq!(cores_run, 40_000);
+    assert_eq!(cores_run, 80_000);
 }

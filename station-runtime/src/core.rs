@@ -36,6 +36,7 @@
 
 use control_core::bilateral::{ModalBilateral, Role, SideState};
 use control_core::device::Device;
+use control_core::network_port::NetworkPort;
 use control_core::passivity::{TdpaOutput, TdpaPort};
 use control_core::pipeline::{BilateralPipeline, HoldGains, StationSide};
 use nalgebra::SVector;
@@ -43,7 +44,8 @@ use protocol::{SafetyFlags, Sample};
 use serde::{Deserialize, Serialize};
 
 use crate::compensation::stage::{
-    BuildContext, DelayCompensation, LawChoice, LawStage, Outgoing, RemoteStage, axes1, first,
+    BuildContext, ChannelStage, DelayCompensation, LawChoice, LawStage, Outgoing, RemoteStage,
+    axes1, first,
 };
 use crate::compensation::{Compensation, MethodState};
 use crate::supervisor::{FaultReason, SafetyState, Supervisor, SupervisorInputs};
@@ -108,6 +110,9 @@ pub struct PeriodOutput {
     pub cdob_round_trip_ticks: Option<u32>,
     /// The TDPA observer and what its controller did this period.
     pub passivity: TdpaOutput,
+    /// The network two-port's observer `W` at this end after this period (J,
+    /// [`control_core::network_port`]).
+    pub channel_observer_j: f64,
 }
 
 /// The newest remote sample as this period used it.
@@ -170,8 +175,10 @@ pub struct StationCore<D> {
     hold: HoldGains,
     /// The delay compensation method's state at this station.
     method: MethodState,
-    /// The passivity observer (and controller) on this station's port.
+    /// The passivity observer (and controller) on this station's device port.
     tdpa: TdpaPort,
+    /// This station's end of the network two-port.
+    channel: NetworkPort,
     seq: u32,
     remote: Option<Remote>,
     hold_position_m: f64,
@@ -228,6 +235,7 @@ impl<D: Device> StationCore<D> {
             hold,
             method,
             tdpa,
+            channel: NetworkPort::new(),
             seq: 0,
             remote: None,
             hold_position_m: 0.0,
@@ -323,6 +331,7 @@ impl<D: Device> StationCore<D> {
         self.peer_reported = None;
         self.supervisor.begin_session();
         self.tdpa.reset();
+        self.channel.reset();
     }
 
     /// The device.
@@ -372,6 +381,8 @@ impl<D: Device> StationCore<D> {
     /// playout buffer. Call it for every sample that arrived, then [`StationCore::step`].
     pub fn receive(&mut self, now_s: f64, s: &Sample) {
         self.method.receive(s);
+        self.channel
+            .observe_peer(s.channel_energy_j.as_ref().map(first));
         if self.remote.is_none_or(|r| newer(s.seq, r.sample.seq)) {
             self.remote = Some(Remote {
                 sample: *s,
@@ -394,7 +405,7 @@ impl<D: Device> StationCore<D> {
         let sensed = self.sense(now_s);
         self.remote_stage(now_s, arrived, &sensed.local);
         let remote = self.compensate(&sensed.local);
-        let law = self.law_stage(now_s, &sensed.local, &remote.used);
+        let law = self.law_stage(now_s, &sensed, &remote.used);
         let supervised = self.supervise(now_s, e_stop, &sensed, &remote, law.local_m_s2);
         let current_a = self.actuate(supervised.current_a);
         self.emit(now_s, &sensed, remote, law, supervised, current_a)
@@ -448,20 +459,21 @@ impl<D: Device> StationCore<D> {
     }
 
     /// Stage 4, the law, with the alignment ramp (0 → 1 while aligning), or the method's.
-    fn law_stage(
-        &mut self,
-        now_s: f64,
-        local: &SideState<1>,
-        remote_used: &SideState<1>,
-    ) -> LawOut {
+    fn law_stage(&mut self, now_s: f64, sensed: &Sensed, remote_used: &SideState<1>) -> LawOut {
+        let local = &sensed.local;
         let ramp = self.supervisor.ramp(now_s);
+        let received = self.received();
         let choice = self.method.law(&LawStage {
             role: self.role,
             local,
             remote: self.remote.as_ref().map(|r| &r.sample),
+            received: received.as_ref(),
             ramp,
             law: &self.law,
             hold: &self.hold,
+            inertia_kg: self.side.nominal().inertia_kg,
+            period_s: self.period_s(sensed),
+            channel_observer_j: self.channel.observer_j(),
         });
         let (local_m_s2, slave_m_s2) = match choice {
             LawChoice::Replaced(a) => (a, None),
@@ -525,6 +537,7 @@ impl<D: Device> StationCore<D> {
             limited_force_n,
             current_ref_a: current,
             e_stop,
+            channel_observer_j: self.channel.observer_j(),
         });
         // Entering `Aligning` (the supervisor decides it in `update`, so after this period's
         // law was computed): capture the offset the ramp pulls out from the next period on,
@@ -538,7 +551,14 @@ impl<D: Device> StationCore<D> {
             self.method.on_alignment();
         }
         let applies_law = state_applies_remote(state) && !entering_alignment;
-        if !applies_law {
+        if applies_law {
+            let received = self.received();
+            let power_w = self.method.channel_power_w(&ChannelStage {
+                local,
+                received: received.as_ref(),
+            });
+            self.channel.add(power_w * self.period_s(sensed));
+        } else {
             if state != self.last_state {
                 self.hold_position_m = q;
             }
@@ -616,6 +636,18 @@ impl<D: Device> StationCore<D> {
             data_age_s: supervised.data_age_s,
             cdob_round_trip_ticks: remote.round_trip_ticks,
             passivity: supervised.passivity,
+            channel_observer_j: self.channel.observer_j(),
+        }
+    }
+
+    /// The period the law acts over: the measured one, or the nominal one when it cannot be
+    /// measured (the first period, a clock fault).
+    fn period_s(&self, sensed: &Sensed) -> f64 {
+        let t = sensed.measured_period_s;
+        if t.is_finite() && t > 0.0 {
+            t
+        } else {
+            self.tdpa.period_s()
         }
     }
 
@@ -687,9 +719,10 @@ impl<D: Device> StationCore<D> {
             echo_hold_ns,
             position: axes1(local.position_m[0]),
             velocity: axes1(local.velocity_m_s[0]),
-            force: axes1(local.force_n[0]),
+            force: axes1(fields.force_n.unwrap_or(local.force_n[0])),
             reference: fields.reference,
             energy_j: Some(axes1(self.tdpa.energy_in_j())),
+            channel_energy_j: Some(axes1(self.channel.energy_in_j())),
             wave: fields.wave.map(axes1),
             flags: SafetyFlags(flags),
         }
@@ -713,8 +746,11 @@ pub fn station_pair<M: Device, S: Device>(
     let period = control_core::SamplePeriod::THESIS;
     let method = |role| compensation.build(&BuildContext { role, period });
     let (master_method, slave_method) = (method(Role::Master)?, method(Role::Slave)?);
-    let controller = passivity.controller || master_method.passivity_controller();
-    let tdpa = TdpaPort::new(period.as_secs(), controller, passivity.max_damping_n_s_m)?;
+    let tdpa = TdpaPort::new(
+        period.as_secs(),
+        passivity.controller,
+        passivity.max_damping_n_s_m,
+    )?;
     let master = StationCore::new(
         Role::Master,
         master_device,

@@ -208,6 +208,8 @@ pub struct LiveSummary {
     pub peak_force_n: f64,
     /// Largest true tip force of a simulated slave over the whole run (N).
     pub peak_contact_force_n: Option<f64>,
+    /// The network two-port observer's lowest value at this end over the run (J, at most 0).
+    pub channel_energy_min_j: f64,
     /// Median round trip measured on the echoes (µs).
     pub rtt_p50_us: Option<f64>,
     /// Samples sent to the link.
@@ -819,6 +821,7 @@ fn period_record(
         cdob_round_trip_ticks: out.cdob_round_trip_ticks,
         passivity_observer_j: out.passivity.observer_j,
         passivity_damping_n_s_m: out.passivity.damping_n_s_m,
+        channel_observer_j: out.channel_observer_j,
         true_position_m: truth.position_m,
         contact_force_n: truth.contact_force_n,
     }
@@ -838,6 +841,8 @@ struct Monitor {
     err_sq: f64,
     peak_force_n: f64,
     peak_contact_n: Option<f64>,
+    /// The lowest network-port observer since the start (J).
+    channel_min_j: f64,
     rtt: DurationHistogram,
     // The status interval's figures.
     window_lateness: DurationHistogram,
@@ -959,6 +964,7 @@ impl Monitor {
         self.window_err_sq += err * err;
         self.window_n += 1;
         self.window_peak_n = self.window_peak_n.max(r.force_n.abs());
+        self.channel_min_j = self.channel_min_j.min(r.channel_observer_j);
         if self.window_start.is_none() {
             self.window_start = Some((r.time_ns, r.period));
         }
@@ -1007,6 +1013,8 @@ impl Monitor {
                 remote_force_n: last.remote_force_n,
                 peak_force_n: self.window_peak_n,
                 passivity_observer_j: last.passivity_observer_j,
+                channel_observer_j: last.channel_observer_j,
+                channel_energy_min_j: self.channel_min_j,
             },
             recorder: match (&self.writer, &self.failed) {
                 (Some(w), _) => Some(RecorderStatus {
@@ -1292,6 +1300,7 @@ where
         err_sq: 0.0,
         peak_force_n: 0.0,
         peak_contact_n: None,
+        channel_min_j: 0.0,
         rtt: DurationHistogram::new(),
         window_lateness: DurationHistogram::new(),
         window_err_sq: 0.0,
@@ -1382,6 +1391,7 @@ where
         },
         peak_force_n: monitor.peak_force_n,
         peak_contact_force_n: monitor.peak_contact_n,
+        channel_energy_min_j: monitor.channel_min_j,
         rtt_p50_us: (monitor.rtt.count() > 0).then(|| monitor.rtt.quantile_ns(0.5) as f64 / 1e3),
         samples_sent: shared.sent.load(Ordering::Relaxed),
         samples_received: shared.received.load(Ordering::Relaxed),

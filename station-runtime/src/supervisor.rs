@@ -8,7 +8,8 @@
 //!    │                └────── fresh and young samples ─────┘
 //!    │ acknowledge (the operator's)
 //!  Faulted ◄──── any state: NaN/inf, force / position / velocity limit, e-stop,
-//!                a remote value outside the envelope, the peer's fault (unless idle)
+//!                a remote value outside the envelope, the peer's fault (unless idle),
+//!                an unstable channel (while moving)
 //! ```
 //!
 //! - **Fresh data** is data that both *arrived* recently and is *young*:
@@ -32,6 +33,17 @@
 //!   a fault.
 //! - **A recorder failure** holds the station (`recording_failed`) for as long as it lasts, or
 //!   latches a fault, as [`SafetyLimits::on_recording_failure`] says.
+//! - **An unstable channel** latches `instability` while engaged: the energy the channel
+//!   generated at this end recently, a leaky sum of the falls of the network two-port's
+//!   observer ([`control_core::network_port`]) that forgets over `instability.window_s`,
+//!   exceeds `instability.energy_j`. A delay-induced oscillation makes the channel generate
+//!   energy fast and without end; a stable pair on a delayed channel may generate some too,
+//!   slowly, which a stiff hand absorbs (the cumulative observer of such a trial falls by
+//!   tens of mJ over seconds, so the check is on the rate, not the total;
+//!   `docs/network-passivity.md` has the figures). It is a latched fault, not a `SafeHold`,
+//!   because fresh data would resume a `SafeHold` into the same oscillation: the slave holds
+//!   its pose, the peer latches `peer_fault`, and only the operator's acknowledge and start
+//!   resume.
 //! - **Aligning** lasts `align_s`: the station core ramps its force channel from zero and pulls
 //!   the position offset it found at entry to zero over that time.
 //!
@@ -100,6 +112,9 @@ pub enum FaultReason {
     RemoteEnvelope,
     /// The recording could not be written.
     RecordingFailed,
+    /// The channel generated energy beyond [`InstabilityCheck::energy_j`]: a sustained
+    /// delay-induced oscillation.
+    Instability,
 }
 
 impl FaultReason {
@@ -118,6 +133,7 @@ impl FaultReason {
             Self::PeerFault => "peer_fault",
             Self::RemoteEnvelope => "remote_envelope",
             Self::RecordingFailed => "recording_failed",
+            Self::Instability => "instability",
         }
     }
 
@@ -128,7 +144,7 @@ impl FaultReason {
     }
 
     /// Every reason.
-    pub const ALL: [FaultReason; 11] = [
+    pub const ALL: [FaultReason; 12] = [
         Self::WatchdogExpired,
         Self::ForceLimit,
         Self::PositionLimit,
@@ -140,6 +156,7 @@ impl FaultReason {
         Self::PeerFault,
         Self::RemoteEnvelope,
         Self::RecordingFailed,
+        Self::Instability,
     ];
 
     /// Whether this reason came from the peer (the runtime does not report it back to the
@@ -210,6 +227,44 @@ pub struct SafetyLimits {
     /// What a failed recording does.
     #[serde(default)]
     pub on_recording_failure: RecordingFailureAction,
+    /// The unstable-channel check (module docs).
+    #[serde(default)]
+    pub instability: InstabilityCheck,
+}
+
+/// The unstable-channel check (`[safety.instability]`): on by default.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InstabilityCheck {
+    /// Whether the check runs.
+    #[serde(default = "default_instability_enabled")]
+    pub enabled: bool,
+    /// How much energy the channel may generate at one end within about `window_s` (J).
+    #[serde(default = "default_instability_energy_j")]
+    pub energy_j: f64,
+    /// The time constant over which generated energy is forgotten (s).
+    #[serde(default = "default_instability_window_s")]
+    pub window_s: f64,
+}
+
+fn default_instability_enabled() -> bool {
+    true
+}
+fn default_instability_energy_j() -> f64 {
+    2e-3
+}
+fn default_instability_window_s() -> f64 {
+    0.5
+}
+
+impl Default for InstabilityCheck {
+    fn default() -> Self {
+        Self {
+            enabled: default_instability_enabled(),
+            energy_j: default_instability_energy_j(),
+            window_s: default_instability_window_s(),
+        }
+    }
 }
 
 fn default_watchdog_s() -> f64 {
@@ -255,6 +310,7 @@ impl Default for SafetyLimits {
             seq_jump_margin_s: default_seq_jump_margin_s(),
             master_force_limit_n: None,
             on_recording_failure: RecordingFailureAction::default(),
+            instability: InstabilityCheck::default(),
         }
     }
 }
@@ -297,6 +353,8 @@ impl SafetyLimits {
                 "master_force_limit_n",
                 self.master_force_limit_n.unwrap_or(1.0),
             ),
+            ("instability.energy_j", self.instability.energy_j),
+            ("instability.window_s", self.instability.window_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return bad(field, format!("{v} must be positive and finite"));
@@ -344,6 +402,8 @@ pub struct SupervisorInputs {
     pub current_ref_a: f64,
     /// An e-stop was requested by this station's operator.
     pub e_stop: bool,
+    /// The network two-port's observer at this end (J, [`control_core::network_port`]).
+    pub channel_observer_j: f64,
 }
 
 impl SupervisorInputs {
@@ -363,6 +423,7 @@ impl SupervisorInputs {
             limited_force_n: 0.0,
             current_ref_a: 0.0,
             e_stop: false,
+            channel_observer_j: 0.0,
         }
     }
 }
@@ -380,6 +441,10 @@ pub struct Supervisor {
     /// measured (`None`: not yet started this session).
     age_baseline_s: f64,
     measure_until_s: Option<f64>,
+    /// The instability check's state: the channel observer and the time of the last engaged
+    /// period, and the leaky sum of the energy generated since engaging (J, at most 0).
+    channel_last: Option<(f64, f64)>,
+    channel_generated_j: f64,
 }
 
 impl Supervisor {
@@ -398,6 +463,8 @@ impl Supervisor {
             start_requested: false,
             age_baseline_s: 0.0,
             measure_until_s: None,
+            channel_last: None,
+            channel_generated_j: 0.0,
         })
     }
 
@@ -458,6 +525,28 @@ impl Supervisor {
         self.age_baseline_s = 0.0;
     }
 
+    /// The leaky sum of the energy the channel generated at this end (J, at most 0), counted
+    /// while engaged.
+    #[must_use]
+    pub fn channel_generated_j(&self) -> f64 {
+        self.channel_generated_j
+    }
+
+    /// Counts this engaged period's fall of the channel observer into the leaky sum.
+    fn count_channel(&mut self, i: &SupervisorInputs) {
+        if self.state != SafetyState::Engaged || !i.channel_observer_j.is_finite() {
+            self.channel_last = None;
+            self.channel_generated_j = 0.0;
+            return;
+        }
+        if let Some((w, t)) = self.channel_last {
+            let decay = (-(i.now_s - t).max(0.0) / self.limits.instability.window_s).exp();
+            self.channel_generated_j =
+                (self.channel_generated_j * decay + (i.channel_observer_j - w)).min(0.0);
+        }
+        self.channel_last = Some((i.channel_observer_j, i.now_s));
+    }
+
     /// The data-age bound in force (s): configured, measured, or while measuring the ceiling.
     #[must_use]
     pub fn data_age_limit_s(&self, now_s: f64) -> f64 {
@@ -515,6 +604,11 @@ impl Supervisor {
             Some(peer)
         } else if moving && i.remote_out_of_envelope {
             Some(FaultReason::RemoteEnvelope)
+        } else if moving
+            && l.instability.enabled
+            && self.channel_generated_j < -l.instability.energy_j
+        {
+            Some(FaultReason::Instability)
         } else {
             None
         }
@@ -522,6 +616,7 @@ impl Supervisor {
 
     /// Evaluates one period and returns the state to act on.
     pub fn update(&mut self, i: &SupervisorInputs) -> SafetyState {
+        self.count_channel(i);
         if let Some(reason) = self.fault(i) {
             if self.state != SafetyState::Faulted {
                 self.latch(reason, i.now_s);
@@ -845,6 +940,93 @@ mod tests {
                 "position_min_m",
             ),
         ] {
+            assert_eq!(Supervisor::new(limits).unwrap_err().field, field);
+        }
+    }
+
+    #[test]
+    fn a_channel_that_generates_energy_fast_while_engaged_latches_instability() {
+        let with_w = |t: f64, w: f64| SupervisorInputs {
+            channel_observer_j: w,
+            ..inputs(t, Some(t))
+        };
+        // Idle and aligning: an observer far below zero is not checked.
+        let mut idle = Supervisor::new(SafetyLimits::default()).unwrap();
+        assert_eq!(idle.update(&with_w(0.0, -1.0)), SafetyState::Idle);
+        let mut s = engaged();
+        let t0 = 0.3;
+        // Slow generation, 1 mW for 5 s (5 mJ in all): the leaky sum settles near
+        // −1 mW · 0.5 s = −0.5 mJ, within the 2 mJ bound.
+        let mut w = 0.0;
+        for k in 0..5_000 {
+            w -= 1e-6;
+            assert_eq!(
+                s.update(&with_w(t0 + k as f64 * 1e-3, w)),
+                SafetyState::Engaged,
+                "slow generation tripped at {k} ms: {}",
+                s.channel_generated_j()
+            );
+        }
+        assert!(
+            (s.channel_generated_j() + 0.5e-3).abs() < 0.02e-3,
+            "{}",
+            s.channel_generated_j()
+        );
+        // Energy coming back is not credited beyond zero.
+        s.update(&with_w(t0 + 5.0, w + 1.0));
+        assert_eq!(s.channel_generated_j(), 0.0);
+        w += 1.0;
+        // Fast generation, 20 mW: 2 mJ within about 0.1 s.
+        let mut k = 0;
+        while s.state() == SafetyState::Engaged {
+            k += 1;
+            w -= 20e-6;
+            s.update(&with_w(t0 + 5.0 + k as f64 * 1e-3, w));
+            assert!(k < 200, "never tripped");
+        }
+        assert_eq!(s.state(), SafetyState::Faulted);
+        assert_eq!(s.reason(), Some(FaultReason::Instability));
+        assert!((100..=120).contains(&k), "tripped after {k} ms");
+        assert_eq!(
+            FaultReason::from_name("instability"),
+            Some(FaultReason::Instability)
+        );
+        // Switched off, nothing trips.
+        let mut off = Supervisor::new(SafetyLimits {
+            instability: InstabilityCheck {
+                enabled: false,
+                ..InstabilityCheck::default()
+            },
+            ..SafetyLimits::default()
+        })
+        .unwrap();
+        off.start();
+        let mut t = 0.001;
+        while off.update(&with_w(t, 0.0)) != SafetyState::Engaged {
+            t += 0.001;
+        }
+        assert_eq!(off.update(&with_w(t + 0.001, -1.0)), SafetyState::Engaged);
+        // Bounds that cannot work are refused by name.
+        for (check, field) in [
+            (
+                InstabilityCheck {
+                    energy_j: 0.0,
+                    ..InstabilityCheck::default()
+                },
+                "instability.energy_j",
+            ),
+            (
+                InstabilityCheck {
+                    window_s: f64::NAN,
+                    ..InstabilityCheck::default()
+                },
+                "instability.window_s",
+            ),
+        ] {
+            let limits = SafetyLimits {
+                instability: check,
+                ..SafetyLimits::default()
+            };
             assert_eq!(Supervisor::new(limits).unwrap_err().field, field);
         }
     }

@@ -197,8 +197,20 @@ const STATION_FAMILIES: &[(&str, &str, &str, StationValue)] = &[
     (
         "telehaptic_passivity_observer_joules",
         "gauge",
-        "The TDPA passivity observer's energy.",
+        "The device-port passivity observer's energy.",
         |s| s.status.as_ref().map(|st| st.tracking.passivity_observer_j),
+    ),
+    (
+        "telehaptic_channel_observer_joules",
+        "gauge",
+        "The network two-port's passivity observer at this end.",
+        |s| s.status.as_ref().map(|st| st.tracking.channel_observer_j),
+    ),
+    (
+        "telehaptic_channel_energy_min_joules",
+        "gauge",
+        "The network two-port observer's lowest value since the station started.",
+        |s| s.status.as_ref().map(|st| st.tracking.channel_energy_min_j),
     ),
     (
         "telehaptic_recorder_periods_written_total",

@@ -41,6 +41,8 @@ pub struct RecordingSummary {
     pub peak_force_n: f64,
     /// Largest true tip force, for a simulated slave (N).
     pub peak_contact_force_n: Option<f64>,
+    /// The network two-port observer's lowest value (J), for recordings that carry it.
+    pub channel_energy_min_j: Option<f64>,
     /// Round trip, median and 99th percentile (ms).
     pub rtt_p50_ms: Option<f64>,
     /// See `rtt_p50_ms`.
@@ -147,6 +149,10 @@ pub fn summarise(recording: &Recording) -> RecordingSummary {
             .then(|| (diffs.iter().map(|d| d * d).sum::<f64>() / diffs.len() as f64).sqrt()),
         peak_force_n: peak("force_n").unwrap_or(0.0),
         peak_contact_force_n: peak("contact_force_n").or_else(|| peak("true_force_n")),
+        channel_energy_min_j: rows
+            .iter()
+            .filter_map(|r| num(r, "channel_observer_j"))
+            .reduce(f64::min),
         rtt_p50_ms: quantile(&rtt_ms, 0.5),
         rtt_p99_ms: quantile(&rtt_ms, 0.99),
         lateness_p50_us: quantile(&lateness_us, 0.5).unwrap_or(0.0),

@@ -237,7 +237,7 @@ impl DelayCompensation for State {
                 position: axes1(x[0]),
                 velocity: axes1(v[0]),
             }),
-            wave: None,
+            ..Outgoing::default()
         }
     }
 

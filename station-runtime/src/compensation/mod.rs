@@ -23,7 +23,8 @@ use protocol::Sample;
 use serde::{Deserialize, Serialize};
 
 use crate::compensation::stage::{
-    BuildContext, Compensated, DelayCompensation, LawChoice, LawStage, Outgoing, RemoteStage,
+    BuildContext, ChannelStage, Compensated, DelayCompensation, LawChoice, LawStage, Outgoing,
+    RemoteStage,
 };
 use control_core::bilateral::SideState;
 
@@ -90,11 +91,6 @@ macro_rules! methods {
         }
 
         impl DelayCompensation for MethodState {
-            fn passivity_controller(&self) -> bool {
-                match self {
-                    $($(#[$meta])* MethodState::$variant(s) => s.passivity_controller(),)+
-                }
-            }
             fn receive(&mut self, sample: &Sample) -> () {
                 match self {
                     $($(#[$meta])* MethodState::$variant(s) => s.receive(sample),)+
@@ -148,6 +144,11 @@ macro_rules! methods {
             fn period_end(&mut self, law_applied: bool) -> () {
                 match self {
                     $($(#[$meta])* MethodState::$variant(s) => s.period_end(law_applied),)+
+                }
+            }
+            fn channel_power_w(&self, stage: &ChannelStage<'_>) -> f64 {
+                match self {
+                    $($(#[$meta])* MethodState::$variant(s) => s.channel_power_w(stage),)+
                 }
             }
         }

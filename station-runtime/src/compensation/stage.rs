@@ -46,12 +46,33 @@ pub struct LawStage<'a> {
     pub local: &'a SideState<1>,
     /// The newest remote sample, as received.
     pub remote: Option<&'a Sample>,
+    /// Its state as the station takes it: at a master the slave's force clamped to the force
+    /// limit (a slave past it faults itself, so a larger one is not a force to render).
+    pub received: Option<&'a SideState<1>>,
     /// The alignment ramp, 0 → 1 while aligning.
     pub ramp: f64,
     /// The 4-channel law (its gains and scaling).
     pub law: &'a ModalBilateral<1>,
     /// The hold behaviour's gains.
     pub hold: &'a HoldGains,
+    /// This station's nominal inertia (kg), whose acceleration the law commands.
+    pub inertia_kg: f64,
+    /// The period the law acts over (s): the measured one, or the nominal one when it cannot
+    /// be measured. The channel's energy this period is the method's
+    /// [power](DelayCompensation::channel_power_w) times it.
+    pub period_s: f64,
+    /// The network two-port's observer `W` at this end before this period (J,
+    /// [`control_core::network_port`]).
+    pub channel_observer_j: f64,
+}
+
+/// The `channel_power_w` stage's view: this period's state on both sides of the channel.
+#[derive(Debug, Clone, Copy)]
+pub struct ChannelStage<'a> {
+    /// This station's state as sensed.
+    pub local: &'a SideState<1>,
+    /// The newest remote state as the station takes it (a master's clamped force).
+    pub received: Option<&'a SideState<1>>,
 }
 
 /// The law a method asks for this period.
@@ -74,15 +95,14 @@ pub struct Outgoing {
     pub reference: Option<SlaveReference>,
     /// A wave channel's outgoing wave.
     pub wave: Option<f64>,
+    /// The force to send in place of the force estimate, where the method's channel carries
+    /// another force (`tdpa`'s slave: its coupling's).
+    pub force_n: Option<f64>,
 }
 
 /// One delay compensation method at one station. Every stage defaults to the uncompensated
 /// law; no stage may allocate, lock or block (it runs in the control period).
 pub trait DelayCompensation {
-    /// Whether the TDPA controller acts on this station's port (its observer always runs).
-    fn passivity_controller(&self) -> bool {
-        false
-    }
     /// A sample arrived (called for every arrival, before it may become the newest).
     fn receive(&mut self, sample: &Sample) {
         let _ = sample;
@@ -131,6 +151,32 @@ pub trait DelayCompensation {
     fn period_end(&mut self, law_applied: bool) {
         let _ = law_applied;
     }
+    /// The power (W) entering the network two-port at this end this period, with the method's
+    /// power variables ([`control_core::network_port`]); called after [`DelayCompensation::law`]
+    /// in a period whose law drives the device. The default is the 4-channel channel's.
+    fn channel_power_w(&self, stage: &ChannelStage<'_>) -> f64 {
+        four_channel_power_w(stage)
+    }
+}
+
+/// The power entering a 4-channel channel at one end (W): the master's velocity goes forward
+/// against the slave's force coming back, and the master's force forward against the slave's
+/// velocity (Rebelo & Schiele 2015's two power flows of a 4-channel architecture). With `v`,
+/// `f` this end's velocity and external force and `v_r`, `f_r` the peer's as received,
+///
+/// ```text
+///   P = f · v_r − f_r · v        (the same expression at both ends)
+/// ```
+///
+/// at the master `−f_s v_m` (pushing into an object, `f_s < 0`: energy in) plus `f_m v_s`; at
+/// the slave the same with the roles swapped. With no delay the two ends' powers cancel:
+/// the channel neither stores nor generates energy; delay makes it do both. Positions are not
+/// power variables: the law's position channel acts through the velocities it produces.
+#[must_use]
+pub fn four_channel_power_w(stage: &ChannelStage<'_>) -> f64 {
+    let Some(r) = stage.received else { return 0.0 };
+    let (v, f) = (stage.local.velocity_m_s[0], stage.local.force_n[0]);
+    f * r.velocity_m_s[0] - r.force_n[0] * v
 }
 
 /// The first axis of a wire vector (0 when empty).

@@ -8,7 +8,7 @@ use control_core::wave::{WaveMaster, WaveParams, WaveSlave};
 use serde::{Deserialize, Serialize};
 
 use crate::compensation::stage::{
-    BuildContext, DelayCompensation, LawChoice, LawStage, Outgoing, first,
+    BuildContext, ChannelStage, DelayCompensation, LawChoice, LawStage, Outgoing, first,
 };
 
 /// The method's name.
@@ -60,6 +60,8 @@ impl Default for Params {
 pub struct State {
     end: WaveEnd,
     wave_out: f64,
+    /// The power this period's wave put into the channel (W).
+    power_w: f64,
 }
 
 /// A station's end of a wave-variable channel.
@@ -86,7 +88,11 @@ pub fn build(params: &Params, context: &BuildContext) -> Result<State, DesignErr
         Role::Master => WaveEnd::Master(WaveMaster::new(p, dt)?),
         Role::Slave => WaveEnd::Slave(WaveSlave::new(p, dt)?),
     };
-    Ok(State { end, wave_out: 0.0 })
+    Ok(State {
+        end,
+        wave_out: 0.0,
+        power_w: 0.0,
+    })
 }
 
 impl State {
@@ -114,6 +120,7 @@ impl DelayCompensation for State {
             WaveEnd::Master(m) => {
                 let w = m.step(local.velocity_m_s[0] / alpha, received, stage.ramp);
                 self.wave_out = w.forward;
+                self.power_w = w.power_w;
                 kf * (local.force_n[0] - beta * w.force_n)
             }
             WaveEnd::Slave(s) => {
@@ -125,6 +132,7 @@ impl DelayCompensation for State {
                     master_position_m,
                 );
                 self.wave_out = w.returning;
+                self.power_w = w.power_w;
                 kv * (w.velocity_m_s - local.velocity_m_s[0])
                     + kp * (w.position_m - local.position_m[0])
             }
@@ -143,8 +151,13 @@ impl DelayCompensation for State {
 
     fn outgoing(&mut self, _slave_reference_m_s2: Option<f64>, _seq: &mut u32) -> Outgoing {
         Outgoing {
-            reference: None,
             wave: Some(self.wave_out),
+            ..Outgoing::default()
         }
+    }
+
+    /// The wave channel's own power variables, `(u² − v²)/2` at each end.
+    fn channel_power_w(&self, _stage: &ChannelStage<'_>) -> f64 {
+        self.power_w
     }
 }
