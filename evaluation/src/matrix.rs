@@ -346,6 +346,25 @@ impl Matrix {
     /// # Errors
     /// A method with a deadband (the stations send every period).
     pub fn scenario_toml(&self, cell: &Cell) -> Result<String, MatrixError> {
+        self.scenario_toml_as(cell, true)
+    }
+
+    /// A cell for stations whose network is a relay (`deploy/netem/`): the scenario without an
+    /// impairment of its own but with the safety limits the cell runs with (a named profile's
+    /// data-age bound), and the impairment for the relay as a profile file's TOML.
+    ///
+    /// # Errors
+    /// As [`Matrix::scenario_toml`], or an impairment that cannot be written.
+    pub fn relay_scenario_toml(&self, cell: &Cell) -> Result<(String, String), MatrixError> {
+        let trial = self.trial(cell)?;
+        let profile = toml::to_string(&trial.impairment).map_err(|e| MatrixError::Shape {
+            field: "cell",
+            reason: format!("its impairment as a profile file: {e}"),
+        })?;
+        Ok((self.scenario_toml_as(cell, false)?, profile))
+    }
+
+    fn scenario_toml_as(&self, cell: &Cell, impaired: bool) -> Result<String, MatrixError> {
         #[derive(serde::Serialize)]
         struct Scenario {
             instrument: Instrument,
@@ -363,6 +382,8 @@ impl Matrix {
             profile: Option<String>,
             seed: u64,
             compensation: Compensation,
+            #[serde(skip_serializing_if = "Option::is_none")]
+            safety: Option<SafetyLimits>,
         }
         let (t, p, m) = (
             &self.tasks[cell.task],
@@ -378,7 +399,7 @@ impl Matrix {
                 ),
             });
         }
-        if p.profile.is_some() && !t.extra_impairment.trim().is_empty() {
+        if impaired && p.profile.is_some() && !t.extra_impairment.trim().is_empty() {
             return Err(MatrixError::Shape {
                 field: "cell",
                 reason: format!(
@@ -396,10 +417,18 @@ impl Matrix {
             frequency_hz: t.frequency_hz,
             travel_m: t.travel_m,
             operator: t.operator,
-            impairment: Self::impairment_text(p, t),
-            profile: p.profile.clone(),
+            impairment: if impaired {
+                Self::impairment_text(p, t)
+            } else {
+                String::new()
+            },
+            profile: p.profile.clone().filter(|_| impaired),
             seed: cell.seed,
             compensation: m.compensation,
+            safety: (!impaired)
+                .then(|| self.trial(cell).map(|t| t.limits))
+                .transpose()?
+                .filter(|l| *l != SafetyLimits::default()),
         })
         .map_err(|e| MatrixError::Shape {
             field: "cell",
@@ -628,6 +657,23 @@ mod tests {
             .unwrap();
         assert_eq!(live.impairment, virtual_trial.impairment);
         assert_eq!(live.limits, virtual_trial.limits);
+        // Behind the relay: no impairment of the stations' own, the same limits, and the
+        // profile for the relay.
+        let (scenario, profile) = m.relay_scenario_toml(&cell).unwrap();
+        let behind = sim::scenario::Scenario::from_toml(&scenario)
+            .unwrap()
+            .virtual_trial()
+            .unwrap();
+        assert_eq!(
+            behind.impairment,
+            ImpairmentProfile::default(),
+            "{scenario}"
+        );
+        assert_eq!(behind.limits, virtual_trial.limits, "{scenario}");
+        assert_eq!(
+            ImpairmentProfile::from_toml(&profile).unwrap(),
+            virtual_trial.impairment
+        );
         // A task's outage is scheduled on top of the named model; anything else is refused.
         let outage = text.replace(
             "environment = \"soft\"",

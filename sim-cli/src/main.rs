@@ -94,6 +94,11 @@ enum Command {
         /// The cell: task/profile/method/seed, e.g. forceps-soft/C50/cdob/1.
         #[arg(long)]
         cell: String,
+        /// For stations behind the impairment relay (`deploy/netem/up.sh --profile FILE`):
+        /// writes the cell's impairment to this profile file, and prints the scenario without
+        /// one (with the cell's safety limits).
+        #[arg(long)]
+        relay_profile: Option<PathBuf>,
     },
     /// Tracking metrics of a live trial from its master's and slave's recordings (one host).
     LiveMetrics {
@@ -278,10 +283,22 @@ fn main() -> Result<()> {
             out,
             threads,
         } => return eval(&matrix, &out, threads),
-        Command::CellScenario { matrix, cell } => {
+        Command::CellScenario {
+            matrix,
+            cell,
+            relay_profile,
+        } => {
             let m = read_matrix(&matrix)?;
             let c = m.cell_named(&cell)?;
-            print!("{}", m.scenario_toml(&c)?);
+            match relay_profile {
+                None => print!("{}", m.scenario_toml(&c)?),
+                Some(path) => {
+                    let (scenario, profile) = m.relay_scenario_toml(&c)?;
+                    std::fs::write(&path, profile)
+                        .with_context(|| format!("writing {}", path.display()))?;
+                    print!("{scenario}");
+                }
+            }
             return Ok(());
         }
     };
