@@ -295,6 +295,44 @@ pub fn write_report(
     })
 }
 
+/// A method's figures over a set of tasks on one profile.
+struct Ranked {
+    position_pct: f64,
+    force_normalised: f64,
+    peak_tip_n: f64,
+    method: usize,
+}
+
+/// The methods without a deadband stable in every cell of `tasks` on profile `p`, best
+/// (lowest mean aligned position error) first, with their mean errors and worst tip force.
+fn ranked_methods(
+    matrix: &Matrix,
+    sums: &BTreeMap<(usize, usize, usize), Summary>,
+    tasks: &[usize],
+    p: usize,
+) -> Vec<Ranked> {
+    let mut ranked: Vec<Ranked> = plain_methods(matrix)
+        .into_iter()
+        .filter_map(|m| {
+            let s: Vec<Summary> = tasks
+                .iter()
+                .filter_map(|&t| sums.get(&(t, p, m)).copied())
+                .collect();
+            (!s.is_empty() && s.iter().all(Summary::all_stable)).then(|| {
+                let n = s.len() as f64;
+                Ranked {
+                    position_pct: s.iter().map(|s| s.position_pct).sum::<f64>() / n,
+                    force_normalised: s.iter().map(|s| s.force_normalised).sum::<f64>() / n,
+                    peak_tip_n: s.iter().map(|s| s.peak_tip_n).fold(0.0, f64::max),
+                    method: m,
+                }
+            })
+        })
+        .collect();
+    ranked.sort_by(|a, b| a.position_pct.total_cmp(&b.position_pct));
+    ranked
+}
+
 /// The recommendation table: for each profile and operator hand, the method to use, the one
 /// with the lowest mean aligned position error over the hand's contact tasks among the methods
 /// (without a deadband) stable in every one of their cells, with its normalised force error
@@ -329,29 +367,11 @@ fn recommendation(
                         && task.extra_impairment.is_empty()
                 })
                 .collect();
-            let best = plain_methods(matrix)
-                .into_iter()
-                .filter_map(|m| {
-                    let s: Vec<Summary> = tasks
-                        .iter()
-                        .filter_map(|&t| sums.get(&(t, p, m)).copied())
-                        .collect();
-                    (!s.is_empty() && s.iter().all(Summary::all_stable)).then(|| {
-                        let n = s.len() as f64;
-                        (
-                            s.iter().map(|s| s.position_pct).sum::<f64>() / n,
-                            s.iter().map(|s| s.force_normalised).sum::<f64>() / n,
-                            s.iter().map(|s| s.peak_tip_n).fold(0.0, f64::max),
-                            m,
-                        )
-                    })
-                })
-                .min_by(|a, b| a.0.total_cmp(&b.0));
-            let _ = match best {
-                Some((pos, force, tip, m)) => write!(
+            let _ = match ranked_methods(matrix, sums, &tasks, p).first() {
+                Some(r) => write!(
                     md,
-                    " `{}` {pos:.1} % / {force:.2} / {tip:.2} N |",
-                    matrix.methods[m].name
+                    " `{}` {:.1} % / {:.2} / {:.2} N |",
+                    matrix.methods[r.method].name, r.position_pct, r.force_normalised, r.peak_tip_n
                 ),
                 None => write!(md, " — |"),
             };
@@ -520,27 +540,15 @@ fn answers_for_hand(
             let _ = writeln!(md, "- {want} ms: not in the matrix.");
             continue;
         };
-        let mut ranked: Vec<(f64, f64, usize)> = plain_methods(matrix)
-            .into_iter()
-            .filter_map(|m| {
-                let s: Vec<Summary> = contact
-                    .iter()
-                    .filter_map(|&t| sums.get(&(t, p, m)).copied())
-                    .collect();
-                (!s.is_empty() && s.iter().all(Summary::all_stable)).then(|| {
-                    let n = s.len() as f64;
-                    (
-                        s.iter().map(|s| s.position_pct).sum::<f64>() / n,
-                        s.iter().map(|s| s.force_normalised).sum::<f64>() / n,
-                        m,
-                    )
-                })
-            })
-            .collect();
-        ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let ranked = ranked_methods(matrix, sums, &contact, p);
         let list = ranked
             .iter()
-            .map(|(pos, f, m)| format!("`{}` {pos:.1} % / {f:.2}", matrix.methods[*m].name))
+            .map(|r| {
+                format!(
+                    "`{}` {:.1} % / {:.2}",
+                    matrix.methods[r.method].name, r.position_pct, r.force_normalised
+                )
+            })
             .collect::<Vec<_>>()
             .join(", ");
         let _ = writeln!(
@@ -552,8 +560,8 @@ fn answers_for_hand(
                 list
             }
         );
-        if let Some(&(_, _, m)) = ranked.first() {
-            best_at.insert(want as u32, matrix.methods[m].base_name().to_owned());
+        if let Some(r) = ranked.first() {
+            best_at.insert(want as u32, matrix.methods[r.method].base_name().to_owned());
         }
     }
     // 3. Stable at 400 ms one way with 5 % loss.
