@@ -53,6 +53,13 @@ pub fn live_tracking(
     .expect("the trial's cores")
     .0
     .scaling();
-    sim::metrics::from_recordings(master, slave, scaling.alpha, scaling.beta, 1.0)
-        .expect("tracking from the recordings")
+    sim::metrics::from_recordings(
+        master,
+        slave,
+        scaling.alpha,
+        scaling.beta,
+        1.0,
+        1.0 / trial.rig.frequency_hz,
+    )
+    .expect("tracking from the recordings")
 }

@@ -146,8 +146,15 @@ fn live_metrics(
         trial.limits,
     )?;
     let scaling = core.scaling();
-    let metrics = sim::metrics::from_recordings(&m, &s, scaling.alpha, scaling.beta, settle_s)
-        .map_err(anyhow::Error::msg)?;
+    let metrics = sim::metrics::from_recordings(
+        &m,
+        &s,
+        scaling.alpha,
+        scaling.beta,
+        settle_s,
+        1.0 / trial.rig.frequency_hz,
+    )
+    .map_err(anyhow::Error::msg)?;
     if json {
         println!("{}", serde_json::to_string_pretty(&metrics)?);
     } else {

@@ -28,7 +28,9 @@ use recording::read::{JsonObject, Recording};
 use serde::Serialize;
 
 /// Largest lag searched for the aligned error (s): beyond the one-way delay of the longest
-/// named profile (`analog-1`, 390 ms plus a Pareto tail).
+/// named profile (`analog-1`, 390 ms plus a Pareto tail). The search also stays below one
+/// period of the operator's motion ([`TrackingSeries::metrics`]): a periodic motion aligns
+/// as well one period later, so a longer search reports that alias as the lag.
 const MAX_ALIGNMENT_S: f64 = 1.0;
 /// A sample is in contact above this true contact force (N).
 const CONTACT_N: f64 = 0.01;
@@ -158,11 +160,14 @@ impl TrackingSeries {
             .map(move |i| self.q_m[i - lag] - alpha * self.q_s[i])
     }
 
-    /// The metrics, for samples `step_s` apart and position scaling `alpha`.
+    /// The metrics, for samples `step_s` apart, position scaling `alpha`, and an operator
+    /// motion of period `motion_period_s` (the lag is searched below it; `f64::INFINITY` for
+    /// a motion that does not repeat).
     #[must_use]
-    pub fn metrics(&self, alpha: f64, step_s: f64) -> TrackingMetrics {
+    pub fn metrics(&self, alpha: f64, step_s: f64, motion_period_s: f64) -> TrackingMetrics {
         let n = self.q_m.len();
-        let max_lag = ((MAX_ALIGNMENT_S / step_s) as usize).min(n / 2);
+        let search_s = MAX_ALIGNMENT_S.min(motion_period_s);
+        let max_lag = ((search_s / step_s) as usize).min(n / 2);
         // Compare every lag on the same samples (those at or after the largest lag).
         let (best_lag, aligned) =
             Self::best_lag(n, max_lag, |i, lag| self.q_m[i - lag] - alpha * self.q_s[i]);
@@ -225,6 +230,7 @@ pub fn from_recordings(
     alpha: f64,
     beta: f64,
     settle_s: f64,
+    motion_period_s: f64,
 ) -> Result<TrackingMetrics, String> {
     let times = |r: &Recording| -> Result<Vec<u64>, String> {
         r.periods
@@ -280,7 +286,7 @@ pub fn from_recordings(
         );
         t += 1_000_000;
     }
-    Ok(series.metrics(alpha, 1e-3))
+    Ok(series.metrics(alpha, 1e-3, motion_period_s))
 }
 
 #[cfg(test)]
@@ -314,9 +320,31 @@ mod tests {
     }
 
     #[test]
+    fn the_lag_search_stays_below_one_motion_period_so_it_does_not_report_an_alias() {
+        // The probe's 1.4 Hz motion (period 0.714 s) delayed 11 ms, with a little noise so
+        // that no lag fits exactly: searched up to 1 s, one period later fits about as well.
+        let n = 8_000;
+        let period_s = 1.0 / 1.4;
+        let mut noise = 0x9e37_79b9_u64;
+        let mut s = TrackingSeries::with_capacity(n);
+        let q = |i: usize| 1e-3 * (2.0 * std::f64::consts::PI * 1.4 * i as f64 * 1e-3).sin();
+        for i in 0..n {
+            noise = noise
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1);
+            let e = 1e-6 * ((noise >> 33) as f64 / f64::from(1_u32 << 31) - 0.5);
+            let q_s = if i >= 11 { q(i - 11) } else { 0.0 };
+            s.push(q(i), q_s + e, 0.0, 0.0, 0.0);
+        }
+        let m = s.metrics(1.0, 1e-3, period_s);
+        assert!((m.lag_s - 0.011).abs() < 1e-9, "{m:?}");
+        assert!(m.aligned_rms_m < 1e-6, "{m:?}");
+    }
+
+    #[test]
     fn a_pure_transport_delay_is_forgiven_by_the_aligned_errors() {
         let (alpha, beta) = (2.0, 0.5);
-        let m = series(alpha, beta, 500.0, 50, 50).metrics(alpha, 1e-3);
+        let m = series(alpha, beta, 500.0, 50, 50).metrics(alpha, 1e-3, f64::INFINITY);
         assert!((m.lag_s - 0.050).abs() < 1e-12, "{m:?}");
         assert!(m.aligned_rms_m < 1e-12, "{m:?}");
         assert!(m.raw_rms_m > 1e-4, "the raw error sees the delay: {m:?}");
@@ -334,7 +362,7 @@ mod tests {
     #[test]
     fn a_transparent_channel_transmits_the_environments_stiffness() {
         let (alpha, beta, k_e) = (2.0, 0.5, 500.0);
-        let m = series(alpha, beta, k_e, 0, 0).metrics(alpha, 1e-3);
+        let m = series(alpha, beta, k_e, 0, 0).metrics(alpha, 1e-3, f64::INFINITY);
         let e = m.environment_stiffness_n_per_m.unwrap();
         assert!((e - k_e).abs() < 1e-6 * k_e, "{m:?}");
         assert!(
@@ -342,7 +370,7 @@ mod tests {
             "{m:?}"
         );
         // Free motion has no contact, so no stiffness.
-        let free = series(alpha, beta, 0.0, 0, 0).metrics(alpha, 1e-3);
+        let free = series(alpha, beta, 0.0, 0, 0).metrics(alpha, 1e-3, f64::INFINITY);
         assert_eq!(free.transmitted_stiffness_n_per_m, None);
         assert_eq!(free.stiffness_ratio(alpha, beta), None);
     }

@@ -598,7 +598,11 @@ pub fn run_traced(
         Schedule::Replayed { .. } => last_s + dt,
     };
     let sent = (master.sent + slave.sent) as f64 / 2.0;
-    let metrics = series.metrics(scaling.alpha, TRACKING_STEP_NS as f64 * 1e-9);
+    let metrics = series.metrics(
+        scaling.alpha,
+        TRACKING_STEP_NS as f64 * 1e-9,
+        1.0 / trial.rig.frequency_hz,
+    );
     let oscillating = metrics.amplitude_m > OSCILLATION_FACTOR * trial.rig.travel_m / 2.0;
     let stable = finite && first_fault_s.is_none() && metrics.growth_ok && !oscillating;
     Ok(TrialMetrics {
