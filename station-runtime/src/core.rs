@@ -140,6 +140,9 @@ struct Sensed {
 /// The remote state as received and as the law uses it.
 #[derive(Debug, Clone, Copy)]
 struct RemoteState {
+    /// The newest remote state as taken (a master's force clamped), if any arrived.
+    peer: Option<SideState<1>>,
+    /// That, or this station's own state before anything arrived.
     received: SideState<1>,
     used: SideState<1>,
     round_trip_ticks: Option<u32>,
@@ -405,7 +408,7 @@ impl<D: Device> StationCore<D> {
         let sensed = self.sense(now_s);
         self.remote_stage(now_s, arrived, &sensed.local);
         let remote = self.compensate(&sensed.local);
-        let law = self.law_stage(now_s, &sensed, &remote.used);
+        let law = self.law_stage(now_s, &sensed, &remote);
         let supervised = self.supervise(now_s, e_stop, &sensed, &remote, law.local_m_s2);
         let current_a = self.actuate(supervised.current_a);
         self.emit(now_s, &sensed, remote, law, supervised, current_a)
@@ -443,8 +446,10 @@ impl<D: Device> StationCore<D> {
     /// Stage 3, compensate: the remote state the law uses (this station's own when nothing arrived
     /// yet).
     fn compensate(&mut self, local: &SideState<1>) -> RemoteState {
-        let received = self.received().unwrap_or(*local);
+        let peer = self.received();
+        let received = peer.unwrap_or(*local);
         let mut remote = RemoteState {
+            peer,
             received,
             used: received,
             round_trip_ticks: None,
@@ -459,15 +464,14 @@ impl<D: Device> StationCore<D> {
     }
 
     /// Stage 4, the law, with the alignment ramp (0 → 1 while aligning), or the method's.
-    fn law_stage(&mut self, now_s: f64, sensed: &Sensed, remote_used: &SideState<1>) -> LawOut {
+    fn law_stage(&mut self, now_s: f64, sensed: &Sensed, remote: &RemoteState) -> LawOut {
         let local = &sensed.local;
         let ramp = self.supervisor.ramp(now_s);
-        let received = self.received();
         let choice = self.method.law(&LawStage {
             role: self.role,
             local,
             remote: self.remote.as_ref().map(|r| &r.sample),
-            received: received.as_ref(),
+            received: remote.peer.as_ref(),
             ramp,
             law: &self.law,
             hold: &self.hold,
@@ -478,7 +482,7 @@ impl<D: Device> StationCore<D> {
         let (local_m_s2, slave_m_s2) = match choice {
             LawChoice::Replaced(a) => (a, None),
             LawChoice::FourChannel { slave_reference } => {
-                self.bilateral(local, remote_used, ramp, slave_reference)
+                self.bilateral(local, &remote.used, ramp, slave_reference)
             }
         };
         LawOut {
@@ -552,10 +556,9 @@ impl<D: Device> StationCore<D> {
         }
         let applies_law = state_applies_remote(state) && !entering_alignment;
         if applies_law {
-            let received = self.received();
             let power_w = self.method.channel_power_w(&ChannelStage {
                 local,
-                received: received.as_ref(),
+                received: remote.peer.as_ref(),
             });
             self.channel.add(power_w * self.period_s(sensed));
         } else {
