@@ -36,6 +36,7 @@ pub mod device;
 pub mod ehts;
 pub mod error;
 pub mod forceps;
+pub mod impedance_model;
 pub mod measurement_rig;
 pub mod network_port;
 pub mod observer;

@@ -250,6 +250,7 @@ pub fn write_report(
     md.push_str("## What the matrix answers\n\n");
     answers(matrix, &sums, &mut md)?;
     recommendation(matrix, &sums, &mut md);
+    stability_by_method(matrix, results, &mut md);
     channel_answer(matrix, &sums, &mut md);
     md.push_str("\n## Per task\n\n");
     md.push_str(
@@ -303,8 +304,20 @@ struct Ranked {
     method: usize,
 }
 
-/// The methods without a deadband stable in every cell of `tasks` on profile `p`, best
-/// (lowest mean aligned position error) first, with their mean errors and worst tip force.
+impl Ranked {
+    /// The worse of the mean aligned position error (% of the motion) and the mean normalised
+    /// aligned force error (as %).
+    fn transparency_pct(&self) -> f64 {
+        self.position_pct.max(100.0 * self.force_normalised)
+    }
+}
+
+/// The methods without a deadband stable in every cell of `tasks` on profile `p`, best first,
+/// with their mean errors and worst tip force. Best is the lowest [`Ranked::transparency_pct`]:
+/// transparency is the master's position *and* force matching the slave's (Lawrence 1993), so a
+/// method is as transparent as the worse of its two errors. Ranked by position alone, `mmt`,
+/// whose slave servos to the master's position by construction, came first everywhere with
+/// force errors 6 to 20 times the 4-channel law's.
 fn ranked_methods(
     matrix: &Matrix,
     sums: &BTreeMap<(usize, usize, usize), Summary>,
@@ -329,12 +342,13 @@ fn ranked_methods(
             })
         })
         .collect();
-    ranked.sort_by(|a, b| a.position_pct.total_cmp(&b.position_pct));
+    ranked.sort_by(|a, b| a.transparency_pct().total_cmp(&b.transparency_pct()));
     ranked
 }
 
 /// The recommendation table: for each profile and operator hand, the method to use, the one
-/// with the lowest mean aligned position error over the hand's contact tasks among the methods
+/// with the lowest of the worse of its mean aligned position and force errors over the hand's
+/// contact tasks ([`ranked_methods`]) among the methods
 /// (without a deadband) stable in every one of their cells, with its normalised force error
 /// and the worst tip force of those cells.
 fn recommendation(
@@ -345,7 +359,8 @@ fn recommendation(
     let hands = hands(matrix);
     md.push_str(
         "\n## The recommendation\n\nFor each profile and operator hand: the method with the \
-         lowest mean aligned position error over the hand's contact tasks, among the methods \
+         lowest of the worse of its two mean errors (aligned position, % of the motion; \
+         normalised aligned force, as %) over the hand's contact tasks, among the methods \
          stable in every one of their cells; its aligned position error (% of the motion), \
          normalised force error, and worst tip force (N). `—` when no method is stable in all \
          of them.\n\n| profile |",
@@ -377,6 +392,71 @@ fn recommendation(
             };
         }
         md.push('\n');
+    }
+}
+
+/// Per method (without a deadband): in how many of the task × profile cells every seed was
+/// stable, and where not, with what ended those trials (the [`verdict`]s, counted).
+fn stability_by_method(matrix: &Matrix, results: &[CellResult], md: &mut String) {
+    /// Cells listed per method before the rest are only counted.
+    const LISTED: usize = 12;
+    md.push_str(
+        "\n**Stability by method**: the task × profile cells in which every seed was stable, \
+         and the others with their verdicts (`diverging`: a growing error; `oscillating`: a \
+         sustained oscillation of the master; otherwise the station that faulted and why).\n\n",
+    );
+    for m in plain_methods(matrix) {
+        let mut unstable: BTreeMap<(usize, usize), Vec<String>> = BTreeMap::new();
+        let mut cells = std::collections::BTreeSet::new();
+        for r in results.iter().filter(|r| r.cell.method == m) {
+            cells.insert((r.cell.task, r.cell.profile));
+            if !r.metrics.stable {
+                unstable
+                    .entry((r.cell.task, r.cell.profile))
+                    .or_default()
+                    .push(verdict(&r.metrics));
+            }
+        }
+        let mut verdicts: BTreeMap<&str, usize> = BTreeMap::new();
+        for v in unstable.values().flatten() {
+            *verdicts.entry(v.as_str()).or_default() += 1;
+        }
+        let _ = write!(
+            md,
+            "- `{}`: {} of {}",
+            matrix.methods[m].name,
+            cells.len() - unstable.len(),
+            cells.len()
+        );
+        if unstable.is_empty() {
+            md.push('\n');
+            continue;
+        }
+        let counted: Vec<String> = verdicts.iter().map(|(v, n)| format!("{v} ×{n}")).collect();
+        let _ = write!(md, "; unstable runs: {}", counted.join(", "));
+        let listed: Vec<String> = unstable
+            .iter()
+            .take(LISTED)
+            .map(|((t, p), v)| {
+                format!(
+                    "{} at {} ({})",
+                    matrix.tasks[*t].id,
+                    matrix.profiles[*p].id,
+                    v.join(", ")
+                )
+            })
+            .collect();
+        let more = unstable.len().saturating_sub(LISTED);
+        let _ = writeln!(
+            md,
+            "; in {}{}",
+            listed.join("; "),
+            if more > 0 {
+                format!("; and {more} more")
+            } else {
+                String::new()
+            }
+        );
     }
 }
 
@@ -523,8 +603,9 @@ fn answers_for_hand(
     }
     // 2. The most transparent method at 10, 50 and 100 ms.
     md.push_str(
-        "\n**Most transparent** (lowest mean aligned position error over the contact tasks, \
-         among methods stable in every cell there; the normalised force error beside it):\n\n",
+        "\n**Most transparent** (the lowest of the worse of the mean aligned position error, % of \
+         the motion, and the normalised aligned force error, as %, over the contact tasks, \
+         among methods stable in every cell there; both errors given):\n\n",
     );
     let contact: Vec<usize> = tasks
         .iter()

@@ -17,10 +17,9 @@ fn sample(dof: usize) -> Sample {
         position: Axes::new(&v).expect("valid"),
         velocity: Axes::new(&v).expect("valid"),
         force: Axes::new(&v).expect("valid"),
-        reference: None,
+        method: None,
         energy_j: Some(Axes::new(&v).expect("valid")),
         channel_energy_j: Some(Axes::new(&v).expect("valid")),
-        wave: None,
         ..Sample::zeros(dof)
     }
 }

@@ -51,7 +51,8 @@ pub use batch::{
 };
 pub use link::{Frame, FrameReceiver, Link, LinkError};
 pub use message::{
-    Axes, ControlCommand, ControlMessage, DecodeError, EncodeError, Expect, Header, Heartbeat,
-    Hello, MAX_DOF, MAX_FRAME_BYTES, Message, MessageKind, PROTOCOL_VERSION, RejectReason, Role,
-    SafetyFlags, Sample, SlaveReference, Welcome, decode, decode_into, encode,
+    Axes, ControlCommand, ControlMessage, DecodeError, EncodeError, EnvironmentModel, Expect,
+    Header, Heartbeat, Hello, MAX_DOF, MAX_FRAME_BYTES, Message, MessageKind, MethodPayload,
+    PROTOCOL_VERSION, RejectReason, Role, SafetyFlags, Sample, SlaveReference, Welcome, decode,
+    decode_into, encode,
 };

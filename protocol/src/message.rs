@@ -16,7 +16,7 @@ use thiserror::Error;
 /// The frame magic: `"TH"`.
 pub const MAGIC: [u8; 2] = *b"TH";
 /// The protocol version this crate speaks.
-pub const PROTOCOL_VERSION: u8 = 4;
+pub const PROTOCOL_VERSION: u8 = 5;
 /// Most degrees of freedom a sample carries.
 pub const MAX_DOF: usize = 6;
 /// Largest frame accepted or produced (bytes).
@@ -195,6 +195,57 @@ impl SlaveReference {
     }
 }
 
+/// The environment a model-mediated slave has identified, per axis, for its master to render
+/// locally (`mmt`): a linear impedance whose force against positive motion is
+/// `c + K q + D q̇` (`control_core::impedance_model`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EnvironmentModel {
+    /// Stiffness `K` (N/m or N·m/rad).
+    pub stiffness_n_per_m: Axes,
+    /// Damping `D` (N·s/m or N·m·s/rad).
+    pub damping_n_s_per_m: Axes,
+    /// The force at position 0 and rest, `c` (N or N·m).
+    pub force_at_origin_n: Axes,
+}
+
+impl EnvironmentModel {
+    fn zeros(dof: usize) -> Self {
+        Self {
+            stiffness_n_per_m: Axes::zeros(dof),
+            damping_n_s_per_m: Axes::zeros(dof),
+            force_at_origin_n: Axes::zeros(dof),
+        }
+    }
+
+    fn dof(&self) -> Option<usize> {
+        let n = self.stiffness_n_per_m.dof();
+        (self.damping_n_s_per_m.dof() == n && self.force_at_origin_n.dof() == n).then_some(n)
+    }
+}
+
+/// What a delay compensation method adds to a sample: at most one, since a channel runs one
+/// method (version 5 on; before, the reference and the wave had a field each).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum MethodPayload {
+    /// A `cdob` master's reference for its slave.
+    Reference(SlaveReference),
+    /// The outgoing wave variable per axis (√(N·s/m)·m/s, i.e. √W): the forward wave `u` from a
+    /// master, the returning wave `v` from a slave (`control_core::wave`).
+    Wave(Axes),
+    /// An `mmt` slave's identified environment.
+    Environment(EnvironmentModel),
+}
+
+impl MethodPayload {
+    fn dof(&self) -> Option<usize> {
+        match self {
+            Self::Reference(r) => r.dof(),
+            Self::Wave(w) => Some(w.dof()),
+            Self::Environment(e) => e.dof(),
+        }
+    }
+}
+
 /// One control period's state, sent to the peer.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Sample {
@@ -213,18 +264,14 @@ pub struct Sample {
     pub velocity: Axes,
     /// External force estimates (N or N·m).
     pub force: Axes,
-    /// The slave's reference, from a master that computes it (the CDOB).
-    pub reference: Option<SlaveReference>,
+    /// The delay compensation method's own field, if it has one.
+    pub method: Option<MethodPayload>,
     /// Cumulative energy per axis (J) that entered the sender's device port, for the peer's
     /// device-port passivity observer (`control_core::passivity`).
     pub energy_j: Option<Axes>,
     /// Cumulative energy per axis (J) that entered the network two-port at the sender's end,
     /// for the peer's channel observer (`control_core::network_port`; version 4 on).
     pub channel_energy_j: Option<Axes>,
-    /// The sender's outgoing wave variable per axis (√(N·s/m)·m/s, i.e. √W), when the channel
-    /// runs wave variables: the forward wave `u` from a master, the returning wave `v` from a
-    /// slave (`control_core::wave`).
-    pub wave: Option<Axes>,
     /// Safety state.
     pub flags: SafetyFlags,
 }
@@ -241,10 +288,9 @@ impl Sample {
             position: Axes::zeros(dof),
             velocity: Axes::zeros(dof),
             force: Axes::zeros(dof),
-            reference: None,
+            method: None,
             energy_j: None,
             channel_energy_j: None,
-            wave: None,
             flags: SafetyFlags::default(),
         }
     }
@@ -255,23 +301,62 @@ impl Sample {
         let n = self.position.dof();
         let optional_ok = self.energy_j.is_none_or(|a| a.dof() == n)
             && self.channel_energy_j.is_none_or(|a| a.dof() == n)
-            && self.wave.is_none_or(|a| a.dof() == n)
-            && self.reference.is_none_or(|r| r.dof() == Some(n));
+            && self.method.is_none_or(|m| m.dof() == Some(n));
         (self.velocity.dof() == n && self.force.dof() == n && optional_ok).then_some(n)
     }
 
+    /// A `cdob` master's reference, if the sample carries one.
+    #[must_use]
+    pub fn reference(&self) -> Option<&SlaveReference> {
+        match &self.method {
+            Some(MethodPayload::Reference(r)) => Some(r),
+            _ => None,
+        }
+    }
+
+    /// The wave variable, if the sample carries one.
+    #[must_use]
+    pub fn wave(&self) -> Option<&Axes> {
+        match &self.method {
+            Some(MethodPayload::Wave(w)) => Some(w),
+            _ => None,
+        }
+    }
+
+    /// An `mmt` slave's environment model, if the sample carries one.
+    #[must_use]
+    pub fn environment(&self) -> Option<&EnvironmentModel> {
+        match &self.method {
+            Some(MethodPayload::Environment(e)) => Some(e),
+            _ => None,
+        }
+    }
+
     fn first_non_finite(&self) -> Option<&'static str> {
-        let r = self.reference.as_ref();
-        let fields: [(&'static str, Option<&Axes>); 9] = [
+        let r = self.reference();
+        let e = self.environment();
+        let fields: [(&'static str, Option<&Axes>); 12] = [
             ("position", Some(&self.position)),
             ("velocity", Some(&self.velocity)),
             ("force", Some(&self.force)),
             ("reference.acceleration", r.map(|r| &r.acceleration)),
             ("reference.position", r.map(|r| &r.position)),
             ("reference.velocity", r.map(|r| &r.velocity)),
+            ("wave", self.wave()),
+            (
+                "environment.stiffness_n_per_m",
+                e.map(|e| &e.stiffness_n_per_m),
+            ),
+            (
+                "environment.damping_n_s_per_m",
+                e.map(|e| &e.damping_n_s_per_m),
+            ),
+            (
+                "environment.force_at_origin_n",
+                e.map(|e| &e.force_at_origin_n),
+            ),
             ("energy_j", self.energy_j.as_ref()),
             ("channel_energy_j", self.channel_energy_j.as_ref()),
-            ("wave", self.wave.as_ref()),
         ];
         fields
             .iter()
@@ -665,16 +750,46 @@ impl SampleReader<'_> {
         Some(())
     }
 
+    /// An optional [`MethodPayload`]: the option tag, postcard's varint variant index, the
+    /// variant's fields. Storage already holding the same variant is written in place.
     #[inline]
-    fn option_reference_into(&mut self, out: &mut Option<SlaveReference>) -> Option<()> {
+    fn option_method_into(&mut self, out: &mut Option<MethodPayload>) -> Option<()> {
         match self.byte()? {
             0 => *out = None,
-            1 => {
-                let r = out.get_or_insert(SlaveReference::zeros(0));
-                self.axes_into(&mut r.acceleration)?;
-                self.axes_into(&mut r.position)?;
-                self.axes_into(&mut r.velocity)?;
-            }
+            1 => match self.u32()? {
+                0 => {
+                    if !matches!(out, Some(MethodPayload::Reference(_))) {
+                        *out = Some(MethodPayload::Reference(SlaveReference::zeros(0)));
+                    }
+                    let Some(MethodPayload::Reference(r)) = out else {
+                        return None;
+                    };
+                    self.axes_into(&mut r.acceleration)?;
+                    self.axes_into(&mut r.position)?;
+                    self.axes_into(&mut r.velocity)?;
+                }
+                1 => {
+                    if !matches!(out, Some(MethodPayload::Wave(_))) {
+                        *out = Some(MethodPayload::Wave(Axes::zeros(0)));
+                    }
+                    let Some(MethodPayload::Wave(w)) = out else {
+                        return None;
+                    };
+                    self.axes_into(w)?;
+                }
+                2 => {
+                    if !matches!(out, Some(MethodPayload::Environment(_))) {
+                        *out = Some(MethodPayload::Environment(EnvironmentModel::zeros(0)));
+                    }
+                    let Some(MethodPayload::Environment(e)) = out else {
+                        return None;
+                    };
+                    self.axes_into(&mut e.stiffness_n_per_m)?;
+                    self.axes_into(&mut e.damping_n_s_per_m)?;
+                    self.axes_into(&mut e.force_at_origin_n)?;
+                }
+                _ => return None,
+            },
             _ => return None,
         }
         Some(())
@@ -690,10 +805,9 @@ impl SampleReader<'_> {
         self.axes_into(&mut out.position)?;
         self.axes_into(&mut out.velocity)?;
         self.axes_into(&mut out.force)?;
-        self.option_reference_into(&mut out.reference)?;
+        self.option_method_into(&mut out.method)?;
         self.option_axes_into(&mut out.energy_j)?;
         self.option_axes_into(&mut out.channel_energy_j)?;
-        self.option_axes_into(&mut out.wave)?;
         out.flags = SafetyFlags(self.byte()?);
         Some(())
     }
@@ -818,10 +932,9 @@ mod tests {
             position: Axes::new(&[0.001, -0.002, 0.0]).unwrap(),
             velocity: Axes::new(&[0.5, 0.0, -0.25]).unwrap(),
             force: Axes::new(&[1.5, 0.0, 0.0]).unwrap(),
-            reference: None,
+            method: Some(MethodPayload::Wave(Axes::new(&[0.25, 0.0, -0.5]).unwrap())),
             energy_j: Some(Axes::new(&[0.0, 0.125, 0.0]).unwrap()),
             channel_energy_j: Some(Axes::new(&[0.5, 0.0, 0.0]).unwrap()),
-            wave: Some(Axes::new(&[0.25, 0.0, -0.5]).unwrap()),
             flags: SafetyFlags(SafetyFlags::ENGAGED),
         }
     }
@@ -843,7 +956,7 @@ mod tests {
         let n = encode(0x0102_0304, &Message::Sample(sample_3dof()), &mut buf).unwrap();
         assert_eq!(
             hex(&buf[..n]),
-            "5448040104030201\
+            "5448050104030201\
              07\
              fb94ebdc03\
              05\
@@ -851,10 +964,39 @@ mod tests {
              03fca9f1d24d62503ffca9f1d24d6260bf0000000000000000\
              03000000000000e03f0000000000000000000000000000d0bf\
              03000000000000f83f00000000000000000000000000000000\
-             00\
+             0101\
+             03000000000000d03f0000000000000000000000000000e0bf\
              01030000000000000000000000000000c03f0000000000000000\
              0103000000000000e03f00000000000000000000000000000000\
-             0103000000000000d03f0000000000000000000000000000e0bf\
+             01"
+        );
+        // An `mmt` slave's model on one axis: option 1, variant 2, then K, D, c.
+        let mut mmt = sample_3dof();
+        let one = |v: f64| Axes::new(&[v]).unwrap();
+        mmt.position = one(0.001);
+        mmt.velocity = one(0.0);
+        mmt.force = one(-0.5);
+        mmt.energy_j = None;
+        mmt.channel_energy_j = None;
+        mmt.method = Some(MethodPayload::Environment(EnvironmentModel {
+            stiffness_n_per_m: one(500.0),
+            damping_n_s_per_m: one(5.0),
+            force_at_origin_n: one(-0.25),
+        }));
+        let n = encode(1, &Message::Sample(mmt), &mut buf).unwrap();
+        assert_eq!(
+            hex(&buf[..n]),
+            "5448050101000000\
+             07fb94ebdc030590c802\
+             01fca9f1d24d62503f\
+             010000000000000000\
+             01000000000000e0bf\
+             0102\
+             010000000000407f40\
+             010000000000001440\
+             01000000000000d0bf\
+             00\
+             00\
              01"
         );
         let n = encode(
@@ -866,13 +1008,13 @@ mod tests {
             &mut buf,
         )
         .unwrap();
-        assert_eq!(hex(&buf[..n]), "5448040401000000ac0205");
+        assert_eq!(hex(&buf[..n]), "5448050401000000ac0205");
         let control = ControlMessage {
             seq: 2,
             command: ControlCommand::EStop,
         };
         let n = encode(1, &Message::Control(control), &mut buf).unwrap();
-        assert_eq!(hex(&buf[..n]), "54480405010000000202");
+        assert_eq!(hex(&buf[..n]), "54480505010000000202");
     }
 
     #[test]
@@ -1026,6 +1168,63 @@ mod tests {
         proptest::collection::vec(-1.0e6..1.0e6_f64, dof).prop_map(|v| Axes::new(&v).unwrap())
     }
 
+    fn method_strategy(dof: usize) -> impl Strategy<Value = MethodPayload> {
+        prop_oneof![
+            (axes_strategy(dof), axes_strategy(dof), axes_strategy(dof)).prop_map(
+                |(acceleration, position, velocity)| MethodPayload::Reference(SlaveReference {
+                    acceleration,
+                    position,
+                    velocity,
+                })
+            ),
+            axes_strategy(dof).prop_map(MethodPayload::Wave),
+            (axes_strategy(dof), axes_strategy(dof), axes_strategy(dof)).prop_map(|(k, d, c)| {
+                MethodPayload::Environment(EnvironmentModel {
+                    stiffness_n_per_m: k,
+                    damping_n_s_per_m: d,
+                    force_at_origin_n: c,
+                })
+            }),
+        ]
+    }
+
+    /// The largest sample (six axes, the largest payload, every option) fits a frame.
+    #[test]
+    fn the_largest_sample_fits_a_frame() {
+        let six = Axes::new(&[1.0e300; MAX_DOF]).unwrap();
+        let payloads = [
+            MethodPayload::Reference(SlaveReference {
+                acceleration: six,
+                position: six,
+                velocity: six,
+            }),
+            MethodPayload::Wave(six),
+            MethodPayload::Environment(EnvironmentModel {
+                stiffness_n_per_m: six,
+                damping_n_s_per_m: six,
+                force_at_origin_n: six,
+            }),
+        ];
+        let mut buf = [0u8; MAX_FRAME_BYTES];
+        let sizes = payloads.map(|p| {
+            let s = Sample {
+                seq: u32::MAX,
+                sender_time_ns: u64::MAX,
+                echo_seq: u32::MAX,
+                echo_hold_ns: u32::MAX,
+                position: six,
+                velocity: six,
+                force: six,
+                method: Some(p),
+                energy_j: Some(six),
+                channel_energy_j: Some(six),
+                flags: SafetyFlags(0xff),
+            };
+            encode(u32::MAX, &Message::Sample(s), &mut buf).unwrap()
+        });
+        assert_eq!(sizes, [430, 332, 430]);
+    }
+
     fn sample_strategy() -> impl Strategy<Value = Sample> {
         (0..=MAX_DOF).prop_flat_map(|dof| {
             (
@@ -1033,30 +1232,22 @@ mod tests {
                 axes_strategy(dof),
                 axes_strategy(dof),
                 axes_strategy(dof),
-                proptest::option::of((axes_strategy(dof), axes_strategy(dof), axes_strategy(dof))),
-                proptest::option::of(axes_strategy(dof)),
+                proptest::option::of(method_strategy(dof)),
                 proptest::option::of(axes_strategy(dof)),
                 proptest::option::of(axes_strategy(dof)),
             )
-                .prop_map(|((seq, t, echo, hold, flags), p, v, f, r, e, c, w)| {
-                    Sample {
-                        seq,
-                        sender_time_ns: t,
-                        echo_seq: echo,
-                        echo_hold_ns: hold,
-                        position: p,
-                        velocity: v,
-                        force: f,
-                        reference: r.map(|(acceleration, position, velocity)| SlaveReference {
-                            acceleration,
-                            position,
-                            velocity,
-                        }),
-                        energy_j: e,
-                        channel_energy_j: c,
-                        wave: w,
-                        flags: SafetyFlags(flags),
-                    }
+                .prop_map(|((seq, t, echo, hold, flags), p, v, f, m, e, c)| Sample {
+                    seq,
+                    sender_time_ns: t,
+                    echo_seq: echo,
+                    echo_hold_ns: hold,
+                    position: p,
+                    velocity: v,
+                    force: f,
+                    method: m,
+                    energy_j: e,
+                    channel_energy_j: c,
+                    flags: SafetyFlags(flags),
                 })
         })
     }

@@ -34,7 +34,7 @@ struct RunArgs {
     /// The scenario (TOML); without it, forceps against the soft object, no impairment.
     #[arg(long)]
     scenario: Option<PathBuf>,
-    /// Overrides the scenario's compensation: none | cdob | tdpa | wave.
+    /// Overrides the scenario's compensation: none | cdob | tdpa | wave | mmt.
     #[arg(long)]
     compensation: Option<String>,
     /// Overrides the scenario's impairment, e.g. "delay=50ms,jitter=5ms,loss=1%".

@@ -17,7 +17,7 @@ static GLOBAL: alloc_counter::Counting = alloc_counter::Counting;
 fn the_station_period_does_not_allocate() {
     let dt = SamplePeriod::THESIS.as_secs();
     let mut cores_run = 0;
-    for method in ["none", "cdob", "tdpa", "wave"] {
+    for method in ["none", "cdob", "tdpa", "wave", "mmt"] {
         let compensation = Compensation::from_name(method).unwrap();
         let (mut master, mut slave) = simulated_cores(
             &RigConfig::thesis(Instrument::Forceps, RigEnvironment::Soft),
@@ -51,5 +51,5 @@ fn the_station_period_does_not_allocate() {
             "the station period allocated ({method})"
         );
     }
-    assert_eq!(cores_run, 80_000);
+    assert_eq!(cores_run, 100_000);
 }

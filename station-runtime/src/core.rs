@@ -310,18 +310,17 @@ impl<D: Device> StationCore<D> {
     }
 
     /// Whether the newest remote sample's position and velocity are inside the stroke and the
-    /// velocity limit (the peer's own limits, which the trial's both stations share), and, at a
-    /// `cdob` slave, the reference's model velocity and the position it servos to.
+    /// velocity limit (the peer's own limits, which the trial's both stations share), the
+    /// method's own field inside its envelope, and the position the method servos to inside the
+    /// stroke.
     fn remote_in_envelope(&self) -> bool {
         let Some(r) = self.remote else { return true };
         let l = self.supervisor.limits();
         let stroke = |x: f64| (l.position_min_m..=l.position_max_m).contains(&x);
-        let speed = |v: f64| v.abs() <= l.velocity_limit_m_s;
-        let mut ok = stroke(first(&r.sample.position)) && speed(first(&r.sample.velocity));
-        if let Some(reference) = &r.sample.reference {
-            ok &= speed(first(&reference.velocity));
-        }
-        ok && self.method.envelope_position_m().is_none_or(stroke)
+        stroke(first(&r.sample.position))
+            && first(&r.sample.velocity).abs() <= l.velocity_limit_m_s
+            && self.method.remote_in_envelope(&r.sample, l)
+            && self.method.envelope_position_m().is_none_or(stroke)
     }
 
     /// Starts a new session with a (possibly restarted) peer: forgets the previous peer's
@@ -723,10 +722,9 @@ impl<D: Device> StationCore<D> {
             position: axes1(local.position_m[0]),
             velocity: axes1(local.velocity_m_s[0]),
             force: axes1(fields.force_n.unwrap_or(local.force_n[0])),
-            reference: fields.reference,
+            method: fields.method,
             energy_j: Some(axes1(self.tdpa.energy_in_j())),
             channel_energy_j: Some(axes1(self.channel.energy_in_j())),
-            wave: fields.wave.map(axes1),
             flags: SafetyFlags(flags),
         }
     }

@@ -198,7 +198,7 @@ pub struct StationArgs {
     /// Overrides the scenario's duration (s).
     #[arg(long)]
     pub seconds: Option<f64>,
-    /// Overrides the scenario's compensation: none | cdob | tdpa | wave.
+    /// Overrides the scenario's compensation: none | cdob | tdpa | wave | mmt.
     #[arg(long)]
     pub compensation: Option<String>,
     /// Overrides the scenario's impairment (injected on this station's receiving side).

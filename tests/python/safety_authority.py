@@ -31,7 +31,7 @@ import zenoh
 from prometheus_client.parser import text_string_to_metric_families
 
 MAGIC = b"TH"
-PROTOCOL_VERSION = 4
+PROTOCOL_VERSION = 5
 KIND_CONTROL = 5
 START, ESTOP, ACKNOWLEDGE = 0, 2, 3
 

@@ -20,14 +20,14 @@ use control_core::DesignError;
 use control_core::bilateral::{Role, SideState};
 use control_core::cdob::{Cdob, EchoedState};
 use nalgebra::SVector;
-use protocol::{Sample, SlaveReference};
+use protocol::{MethodPayload, Sample, SlaveReference};
 use serde::{Deserialize, Serialize};
 
 use crate::compensation::stage::{
     BuildContext, Compensated, DelayCompensation, LawChoice, LawStage, Outgoing, RemoteStage,
     axes1, first,
 };
-use crate::supervisor::SafetyState;
+use crate::supervisor::{SafetyLimits, SafetyState};
 
 /// The method's name.
 pub const NAME: &str = "cdob";
@@ -144,7 +144,7 @@ impl SlaveEnd {
 
 impl DelayCompensation for State {
     fn receive(&mut self, s: &Sample) {
-        if let (State::Slave(end), Some(r)) = (self, &s.reference) {
+        if let (State::Slave(end), Some(r)) = (self, s.reference()) {
             end.peer_sends_references = true;
             end.playout.receive(
                 s.seq,
@@ -202,6 +202,13 @@ impl DelayCompensation for State {
         }
     }
 
+    /// The reference's model velocity within the velocity limit.
+    fn remote_in_envelope(&self, remote: &Sample, limits: &SafetyLimits) -> bool {
+        remote
+            .reference()
+            .is_none_or(|r| first(&r.velocity).abs() <= limits.velocity_limit_m_s)
+    }
+
     fn envelope_position_m(&self) -> Option<f64> {
         // The reference's model position is the master's nominal model, offset from the slave
         // by the offset captured when it started applying references: what the slave servos
@@ -232,11 +239,11 @@ impl DelayCompensation for State {
         let (x, v) = cdob.nominal();
         *seq = cdob.push_reference(&SVector::<f64, 1>::new(a));
         Outgoing {
-            reference: Some(SlaveReference {
+            method: Some(MethodPayload::Reference(SlaveReference {
                 acceleration: axes1(a),
                 position: axes1(x[0]),
                 velocity: axes1(v[0]),
-            }),
+            })),
             ..Outgoing::default()
         }
     }

@@ -29,6 +29,7 @@ use crate::compensation::stage::{
 use control_core::bilateral::SideState;
 
 pub mod cdob;
+pub mod mmt;
 pub mod none;
 #[cfg(test)]
 pub mod passthrough;
@@ -116,6 +117,11 @@ macro_rules! methods {
                     $($(#[$meta])* MethodState::$variant(s) => s.envelope_position_m(),)+
                 }
             }
+            fn remote_in_envelope(&self, remote: &Sample, limits: &crate::supervisor::SafetyLimits) -> bool {
+                match self {
+                    $($(#[$meta])* MethodState::$variant(s) => s.remote_in_envelope(remote, limits),)+
+                }
+            }
             fn on_alignment(&mut self) -> () {
                 match self {
                     $($(#[$meta])* MethodState::$variant(s) => s.on_alignment(),)+
@@ -160,6 +166,7 @@ methods! {
     Cdob => cdob,
     Tdpa => tdpa,
     Wave => wave,
+    Mmt => mmt,
     #[cfg(test)]
     Passthrough => passthrough,
 }

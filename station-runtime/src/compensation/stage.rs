@@ -4,9 +4,9 @@
 use control_core::SamplePeriod;
 use control_core::bilateral::{ModalBilateral, Role, SideState};
 use control_core::pipeline::HoldGains;
-use protocol::{Sample, SlaveReference};
+use protocol::{MethodPayload, Sample};
 
-use crate::supervisor::SafetyState;
+use crate::supervisor::{SafetyLimits, SafetyState};
 
 /// What a method is built with.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -91,10 +91,9 @@ pub enum LawChoice {
 /// The wire fields a method fills in this period's sample.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Outgoing {
-    /// A `cdob` master's reference for the slave.
-    pub reference: Option<SlaveReference>,
-    /// A wave channel's outgoing wave.
-    pub wave: Option<f64>,
+    /// The method's own wire field (a `cdob` master's reference, a wave, an `mmt` slave's
+    /// environment model).
+    pub method: Option<MethodPayload>,
     /// The force to send in place of the force estimate, where the method's channel carries
     /// another force (`tdpa`'s slave: its coupling's).
     pub force_n: Option<f64>,
@@ -127,6 +126,13 @@ pub trait DelayCompensation {
     /// with the received positions (the receiver's envelope).
     fn envelope_position_m(&self) -> Option<f64> {
         None
+    }
+    /// Whether the method's own field in the newest remote sample is inside its envelope
+    /// (a `cdob` reference's model velocity, an `mmt` model); one outside faults the station as
+    /// a remote position outside the stroke does.
+    fn remote_in_envelope(&self, remote: &Sample, limits: &SafetyLimits) -> bool {
+        let _ = (remote, limits);
+        true
     }
     /// The station enters `Aligning`: the channel restarts where the devices are.
     fn on_alignment(&mut self) {}

@@ -10,7 +10,7 @@ use control_core::SamplePeriod;
 use control_core::bilateral::Role;
 
 use crate::compensation::stage::{BuildContext, DelayCompensation};
-use crate::compensation::{Compensation, MethodState, cdob, none, passthrough};
+use crate::compensation::{Compensation, MethodState, cdob, mmt, none, passthrough};
 use crate::core::{PassivityConfig, PeriodOutput, station_pair};
 use crate::supervisor::SafetyLimits;
 use crate::supervisor::SafetyState;
@@ -57,8 +57,11 @@ fn a_method_registered_by_one_line_takes_its_stages_and_a_pass_through_changes_n
     assert_eq!(parsed, Compensation::Passthrough(passthrough::Params {}));
     assert_eq!(parsed.name(), "passthrough");
     assert_eq!(Compensation::from_name("passthrough"), Ok(parsed));
-    let e = Compensation::from_name("mmt").unwrap_err();
-    assert!(e.contains("none | cdob | tdpa | wave | passthrough"), "{e}");
+    let e = Compensation::from_name("smith").unwrap_err();
+    assert!(
+        e.contains("none | cdob | tdpa | wave | mmt | passthrough"),
+        "{e}"
+    );
     let e = toml::from_str::<Compensation>("method = \"passthrough\"\ngain = 1.0").unwrap_err();
     assert!(e.to_string().contains("gain"), "{e}");
     // Its stages run, and reproduce the uncompensated law bit for bit.
@@ -85,7 +88,7 @@ fn a_method_registered_by_one_line_takes_its_stages_and_a_pass_through_changes_n
 
 #[test]
 fn every_registered_method_parses_by_name_and_keeps_its_toml_form() {
-    for name in ["none", "cdob", "tdpa", "wave"] {
+    for name in ["none", "cdob", "tdpa", "wave", "mmt"] {
         let c = Compensation::from_name(name).unwrap();
         assert_eq!(c.name(), name);
         let text = toml::to_string(&c).unwrap();
@@ -100,4 +103,73 @@ fn every_registered_method_parses_by_name_and_keeps_its_toml_form() {
             rebase_rad_s: 10.0
         })
     );
+}
+
+/// Both `mmt` cores, the slave's samples to the master passed through `tamper`, 2 ms each way,
+/// for 1 s: the master's outputs.
+fn mmt_master_behind(mut tamper: impl FnMut(&mut protocol::Sample)) -> Vec<PeriodOutput> {
+    let rig = RigConfig::thesis(Instrument::Forceps, RigEnvironment::Hard);
+    let (pipeline, m, s) = simulated_devices(&rig).unwrap();
+    let (mut master, mut slave) = station_pair(
+        pipeline,
+        m,
+        s,
+        Compensation::Mmt(mmt::Params::default()),
+        PassivityConfig::default(),
+        SafetyLimits::default(),
+    )
+    .unwrap();
+    master.supervisor().start();
+    slave.supervisor().start();
+    let (mut to_slave, mut to_master) = (VecDeque::new(), VecDeque::new());
+    let mut out = Vec::new();
+    for k in 0..10_000_u32 {
+        let now_s = f64::from(k) * 1e-4;
+        let at_master = (to_master.len() >= 20)
+            .then(|| to_master.pop_front())
+            .flatten();
+        let at_slave = (to_slave.len() >= 20)
+            .then(|| to_slave.pop_front())
+            .flatten();
+        let om = master.step(now_s, at_master.as_ref(), false);
+        let mut os = slave.step(now_s, at_slave.as_ref(), false).sample;
+        tamper(&mut os);
+        to_slave.push_back(om.sample);
+        to_master.push_back(os);
+        out.push(om);
+    }
+    out
+}
+
+#[test]
+fn an_mmt_slave_sends_a_model_and_a_model_outside_the_envelope_faults_the_master() {
+    use protocol::{EnvironmentModel, MethodPayload};
+    // As sent: every slave sample carries a model, and the pair engages and stays engaged.
+    let mut models = 0;
+    let honest = mmt_master_behind(|s| models += usize::from(s.environment().is_some()));
+    assert_eq!(models, honest.len());
+    assert_eq!(honest.last().unwrap().state, SafetyState::Engaged);
+    // A hostile slave with a valid certificate: each of these models faults the master.
+    let one = |v: f64| protocol::Axes::new(&[v]).unwrap();
+    for (k, d, c) in [
+        (1e9, 0.0, 0.0),    // stiffer than the envelope
+        (-500.0, 0.0, 0.0), // active
+        (0.0, -5.0, 0.0),   // active damping
+        (0.0, 1e6, 0.0),    // more damping than the envelope
+        (0.0, 0.0, 500.0),  // 500 N where the slave is
+    ] {
+        let out = mmt_master_behind(|s| {
+            s.method = Some(MethodPayload::Environment(EnvironmentModel {
+                stiffness_n_per_m: one(k),
+                damping_n_s_per_m: one(d),
+                force_at_origin_n: one(c),
+            }));
+        });
+        let last = out.last().unwrap();
+        assert_eq!(last.state, SafetyState::Faulted, "K {k}, D {d}, c {c}");
+        assert!(
+            out.iter().all(|o| o.state != SafetyState::Engaged),
+            "K {k}, D {d}, c {c}: engaged on a hostile model"
+        );
+    }
 }

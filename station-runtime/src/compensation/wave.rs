@@ -5,10 +5,11 @@
 use control_core::DesignError;
 use control_core::bilateral::{Role, Scaling};
 use control_core::wave::{WaveMaster, WaveParams, WaveSlave};
+use protocol::{MethodPayload, Sample};
 use serde::{Deserialize, Serialize};
 
 use crate::compensation::stage::{
-    BuildContext, ChannelStage, DelayCompensation, LawChoice, LawStage, Outgoing, first,
+    BuildContext, ChannelStage, DelayCompensation, LawChoice, LawStage, Outgoing, axes1, first,
 };
 
 /// The method's name.
@@ -110,7 +111,7 @@ impl DelayCompensation for State {
     fn law(&mut self, stage: &LawStage<'_>) -> LawChoice {
         let Scaling { alpha, beta } = stage.law.scaling();
         let local = stage.local;
-        let received = stage.remote.and_then(|r| r.wave).map_or(0.0, |w| first(&w));
+        let received = stage.remote.and_then(Sample::wave).map_or(0.0, first);
         let kf = stage.law.gains().kf_m_s2_per_n[0];
         let (kp, kv) = (stage.hold.kp_per_s2, stage.hold.kv_per_s);
         let master_position_m = stage
@@ -151,7 +152,7 @@ impl DelayCompensation for State {
 
     fn outgoing(&mut self, _slave_reference_m_s2: Option<f64>, _seq: &mut u32) -> Outgoing {
         Outgoing {
-            wave: Some(self.wave_out),
+            method: Some(MethodPayload::Wave(axes1(self.wave_out))),
             ..Outgoing::default()
         }
     }
