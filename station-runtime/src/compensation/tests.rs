@@ -18,7 +18,19 @@ use crate::supervisor::SafetyState;
 /// Both cores of `compensation` over a 20-period (2 ms) delay each way for 2 s; every
 /// period's outputs.
 fn run(compensation: Compensation) -> Vec<(PeriodOutput, PeriodOutput)> {
-    let rig = RigConfig::thesis(Instrument::Forceps, RigEnvironment::Soft);
+    run_pair(compensation, RigEnvironment::Soft, 20_000, |_| {})
+}
+
+/// Both cores of `compensation` on the forceps against `environment` for `periods`, over a
+/// 20-period (2 ms) delay each way, the slave's samples to the master passed through
+/// `tamper`; every period's outputs.
+fn run_pair(
+    compensation: Compensation,
+    environment: RigEnvironment,
+    periods: u32,
+    mut tamper: impl FnMut(&mut protocol::Sample),
+) -> Vec<(PeriodOutput, PeriodOutput)> {
+    let rig = RigConfig::thesis(Instrument::Forceps, environment);
     let (pipeline, m, s) = simulated_devices(&rig).unwrap();
     let (mut master, mut slave) = station_pair(
         pipeline,
@@ -33,7 +45,7 @@ fn run(compensation: Compensation) -> Vec<(PeriodOutput, PeriodOutput)> {
     slave.supervisor().start();
     let (mut to_slave, mut to_master) = (VecDeque::new(), VecDeque::new());
     let mut out = Vec::new();
-    for k in 0..20_000_u32 {
+    for k in 0..periods {
         let now_s = f64::from(k) * 1e-4;
         let at_master = (to_master.len() >= 20)
             .then(|| to_master.pop_front())
@@ -43,8 +55,10 @@ fn run(compensation: Compensation) -> Vec<(PeriodOutput, PeriodOutput)> {
             .flatten();
         let om = master.step(now_s, at_master.as_ref(), false);
         let os = slave.step(now_s, at_slave.as_ref(), false);
+        let mut back = os.sample;
+        tamper(&mut back);
         to_slave.push_back(om.sample);
-        to_master.push_back(os.sample);
+        to_master.push_back(back);
         out.push((om, os));
     }
     out
@@ -105,40 +119,18 @@ fn every_registered_method_parses_by_name_and_keeps_its_toml_form() {
     );
 }
 
-/// Both `mmt` cores, the slave's samples to the master passed through `tamper`, 2 ms each way,
-/// for 1 s: the master's outputs.
-fn mmt_master_behind(mut tamper: impl FnMut(&mut protocol::Sample)) -> Vec<PeriodOutput> {
-    let rig = RigConfig::thesis(Instrument::Forceps, RigEnvironment::Hard);
-    let (pipeline, m, s) = simulated_devices(&rig).unwrap();
-    let (mut master, mut slave) = station_pair(
-        pipeline,
-        m,
-        s,
+/// Both `mmt` cores on the hard object for 1 s, the slave's samples passed through `tamper`:
+/// the master's outputs.
+fn mmt_master_behind(tamper: impl FnMut(&mut protocol::Sample)) -> Vec<PeriodOutput> {
+    run_pair(
         Compensation::Mmt(mmt::Params::default()),
-        PassivityConfig::default(),
-        SafetyLimits::default(),
+        RigEnvironment::Hard,
+        10_000,
+        tamper,
     )
-    .unwrap();
-    master.supervisor().start();
-    slave.supervisor().start();
-    let (mut to_slave, mut to_master) = (VecDeque::new(), VecDeque::new());
-    let mut out = Vec::new();
-    for k in 0..10_000_u32 {
-        let now_s = f64::from(k) * 1e-4;
-        let at_master = (to_master.len() >= 20)
-            .then(|| to_master.pop_front())
-            .flatten();
-        let at_slave = (to_slave.len() >= 20)
-            .then(|| to_slave.pop_front())
-            .flatten();
-        let om = master.step(now_s, at_master.as_ref(), false);
-        let mut os = slave.step(now_s, at_slave.as_ref(), false).sample;
-        tamper(&mut os);
-        to_slave.push_back(om.sample);
-        to_master.push_back(os);
-        out.push(om);
-    }
-    out
+    .into_iter()
+    .map(|(m, _)| m)
+    .collect()
 }
 
 #[test]
