@@ -7,11 +7,9 @@
 //! closes.
 //!
 //! **Why everything the observer sees, not a unilateral contact.** On the EHTS instruments the
-//! slave's force estimate out of contact is larger than the contact forces: `telehaptic-sim
-//! run --scenario deploy/scenarios/probe-free.toml --impair "" --compensation none` peaks at
-//! 0.95 N with nothing at the tip, against 0.68 N of contact on the hard block (the fluid
-//! line's dynamics, `docs/ehts-dynamics.md`), so a force threshold cannot tell contact from
-//! motion. The fit takes every period instead, and forgets (time constant `memory_s`), so
+//! slave's force estimate out of contact (the fluid line's dynamics) is larger than the contact
+//! forces (`docs/model-mediated.md` has the figures), so a force threshold cannot tell contact
+//! from motion. The fit takes every period instead, and forgets (time constant `memory_s`), so
 //! it follows the instrument in free motion (mostly damping) and the object in contact (mostly
 //! stiffness), and the master feels what a 4-channel master would feel, late but passive.
 //!
@@ -47,8 +45,8 @@ const POSITION_SCALE_M: f64 = 1e-3;
 const SPEED_SCALE_M_S: f64 = 1e-2;
 /// Initial covariance per (scaled) parameter: the prior is no impedance, with a standard
 /// deviation of 10 N per scale (10 kN/m, 1 kN·s/m, 10 N), twice the stiffest object the
-/// matrix holds: a prior so weak that the first, unexciting periods (a still slave sees only
-/// noise in `q` and `q̇`) fit its noise with stiffnesses of MN/m.
+/// matrix holds. A much weaker prior lets the first, unexciting periods (a still slave sees
+/// only noise in `q` and `q̇`) fit that noise with stiffnesses of MN/m.
 const P0: f64 = 100.0;
 /// The covariance's trace bound.
 const P_MAX_TRACE: f64 = 3.0 * P0;

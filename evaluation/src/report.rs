@@ -316,8 +316,8 @@ impl Ranked {
 /// with their mean errors and worst tip force. Best is the lowest [`Ranked::transparency_pct`]:
 /// transparency is the master's position *and* force matching the slave's (Lawrence 1993), so a
 /// method is as transparent as the worse of its two errors. Ranked by position alone, `mmt`,
-/// whose slave servos to the master's position by construction, came first everywhere with
-/// force errors 6 to 20 times the 4-channel law's.
+/// whose slave servos to the master's position by construction, comes first at force errors
+/// many times the 4-channel law's (`docs/model-mediated.md`).
 fn ranked_methods(
     matrix: &Matrix,
     sums: &BTreeMap<(usize, usize, usize), Summary>,

@@ -23,13 +23,11 @@
 //! [`channel_power_w`](DelayCompensation::channel_power_w) is zero at both ends and its channel
 //! observer stays at 0: what crosses the network is a model, and the master exchanges energy
 //! with that local model, the slave with its object. Measuring the master's rendered work
-//! against the slave's coupling work as if they were the two ends of one channel (the first
-//! version did) counts the delay's phase shift between them as generated energy: on the probe
-//! with Table 4.3's operator at the satellite's 632 ms round trip that swung by 2 mJ each
-//! stroke and tripped the supervisor's instability check in a trial that, with the check off,
-//! is stable at 7.4 % aligned error. The energy a *changing* model can inject (Mitra &
-//! Niemeyer 2008, §4) is not observed; the supervisor's force, velocity and position limits
-//! still apply.
+//! against the slave's coupling work as if they were the two ends of one channel counts the
+//! delay's phase shift between them as generated energy, which trips the supervisor's
+//! instability check in stable trials (`docs/model-mediated.md` has the measured case). The
+//! energy a *changing* model can inject (Mitra & Niemeyer 2008, §4) is not observed; the
+//! supervisor's force, velocity and position limits still apply.
 
 use control_core::DesignError;
 use control_core::bilateral::{Role, Scaling};
@@ -70,8 +68,8 @@ fn default_max_stiffness() -> f64 {
     20_000.0
 }
 
-/// 200 N·s/m: ten times the hard block's, three times what the fit finds in the probe's fluid
-/// line in free motion (about 65 N·s/m, `control_core::impedance_model`).
+/// 200 N·s/m: ten times the hard block's, and room for the probe's fluid line, whose free-motion
+/// damping the fit also sees (`docs/model-mediated.md`).
 fn default_max_damping() -> f64 {
     200.0
 }
