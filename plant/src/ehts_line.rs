@@ -545,6 +545,68 @@ mod tests {
         assert!(ratio > 1.0 && ratio - 1.0 < 1e-6, "{ratio}");
     }
 
+    /// The fastest rate of the slave's linearised plant: the VCM's mass on the line, the line
+    /// and the tip piston on a spring and damper, with the laminar loss only (the quadratic
+    /// loss and friction vanish at the linearisation point, the leak is negligible).
+    fn fastest_rate_per_s(line: &DynamicEhts<FreeSpace>, k_n_per_m: f64, b_n_s_per_m: f64) -> f64 {
+        let m1 = control_core::pipeline::SLAVE.inertia_kg;
+        let (a1, a2, c) = (
+            line.input_area_m2,
+            line.tip_area_m2,
+            line.chamber_compliance_m3_per_pa,
+        );
+        let (r, i, m2) = (
+            line.resistance_pa_s_per_m3,
+            line.inertance_kg_per_m4,
+            line.tip_mass_kg,
+        );
+        // [q₁, v₁, p₁, p₂, Q, x₂, v₂]
+        #[rustfmt::skip]
+        let a = nalgebra::SMatrix::<f64, 7, 7>::from_row_slice(&[
+            0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+            0.0, 0.0, -a1 / m1, 0.0, 0.0, 0.0, 0.0,
+            0.0, a1 / c, 0.0, 0.0, -1.0 / c, 0.0, 0.0,
+            0.0, 0.0, 0.0, 0.0, 1.0 / c, 0.0, -a2 / c,
+            0.0, 0.0, 1.0 / i, -1.0 / i, -r / i, 0.0, 0.0,
+            0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+            0.0, 0.0, 0.0, a2 / m2, 0.0, -k_n_per_m / m2, -b_n_s_per_m / m2,
+        ]);
+        a.complex_eigenvalues()
+            .iter()
+            .map(|l| l.norm())
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn one_rk4_step_a_period_resolves_the_fastest_mode_of_the_slaves_plant() {
+        // `crate::rig::PLANT_SUBSTEPS`'s rationale: |λ h| small where RK4 is accurate, for
+        // both instruments, free and on the hard block, at the identification temperature and
+        // in oil at 0 °C (twice as viscous: the tube's flow is the fastest mode).
+        let h =
+            control_core::SamplePeriod::THESIS.as_secs() / f64::from(crate::rig::PLANT_SUBSTEPS);
+        let hard = crate::environment::KelvinVoigt::hard_block(0.0);
+        for transmission in [EhtsTransmission::PALPATION_PROBE, EhtsTransmission::FORCEPS] {
+            for (celsius, bound) in [(20.0, 0.15), (0.0, 0.3)] {
+                let dynamics = LineDynamics {
+                    oil_temperature_c: celsius,
+                    ..LineDynamics::IDENTIFIED
+                };
+                let l = line(transmission, dynamics);
+                for (k, b) in [(0.0, 0.0), (hard.stiffness_n_per_m, hard.damping_n_s_per_m)] {
+                    let lh = fastest_rate_per_s(&l, k, b) * h;
+                    assert!(lh < bound, "{celsius} °C, k = {k}: |λh| = {lh}");
+                }
+                // …and the fastest mode is the tube's flow, R/I, within 10 %.
+                let flow = l.resistance_pa_s_per_m3 / l.inertance_kg_per_m4;
+                let fastest = fastest_rate_per_s(&l, 0.0, 0.0);
+                assert!(
+                    (fastest / flow - 1.0).abs() < 0.1,
+                    "{fastest} vs R/I = {flow}"
+                );
+            }
+        }
+    }
+
     #[test]
     fn bad_dynamics_name_the_field() {
         let bad = LineDynamics {

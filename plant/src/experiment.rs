@@ -537,5 +537,11 @@ pub(crate) fn slave_vcm_driving(
         friction: model.input_friction(transmission),
         ..ActuatorParams::linear(slave.inertia_kg, slave.force_constant_n_per_a)
     };
-    SimulatedActuator::new(params, sensor, SamplePeriod::THESIS, 10, start_m)
+    SimulatedActuator::new(
+        params,
+        sensor,
+        SamplePeriod::THESIS,
+        crate::rig::PLANT_SUBSTEPS,
+        start_m,
+    )
 }

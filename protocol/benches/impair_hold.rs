@@ -67,7 +67,7 @@ fn receive_all<L: Link>(
                 .recv_timeout(Duration::from_nanos(sleep_ns))
                 .expect("queue")
             {
-                impaired.accept_sample(f);
+                impaired.accept_sample(&f);
             }
             continue;
         }

@@ -12,8 +12,9 @@ use thiserror::Error;
 use crate::batch::{BatchError, batch_frames};
 use crate::message::{EncodeError, MAX_FRAME_BYTES, Message, encode};
 
-/// One encoded frame, stored inline.
-#[derive(Clone, Copy, PartialEq, Eq)]
+/// One encoded frame, stored inline. Two frames are equal when their bytes are; what lies past
+/// the length is not part of the frame ([`Frame::copy_from`] leaves it).
+#[derive(Clone, Copy)]
 pub struct Frame {
     len: u16,
     bytes: [u8; MAX_FRAME_BYTES],
@@ -41,12 +42,29 @@ impl Frame {
     /// # Errors
     /// As [`encode`].
     pub fn encode(pair_id: u32, message: &Message) -> Result<Self, EncodeError> {
-        let mut f = Self {
-            len: 0,
-            bytes: [0; MAX_FRAME_BYTES],
-        };
-        f.len = encode(pair_id, message, &mut f.bytes)? as u16;
+        let mut f = Self::default();
+        f.encode_in_place(pair_id, message)?;
         Ok(f)
+    }
+
+    /// Encodes `message` for `pair_id` into this frame, replacing what it held: a sender that
+    /// keeps one frame encodes every period without building (and zeroing) a new one. On error
+    /// the frame is empty.
+    ///
+    /// # Errors
+    /// As [`encode`].
+    pub fn encode_in_place(&mut self, pair_id: u32, message: &Message) -> Result<(), EncodeError> {
+        self.len = 0;
+        self.len = encode(pair_id, message, &mut self.bytes)? as u16;
+        Ok(())
+    }
+
+    /// Makes this frame a copy of `other`, moving only its bytes rather than the whole
+    /// capacity: what a queue that keeps its slots does instead of `*self = *other`.
+    pub fn copy_from(&mut self, other: &Frame) {
+        let n = other.len();
+        self.bytes[..n].copy_from_slice(other.as_slice());
+        self.len = other.len;
     }
 
     /// The bytes.
@@ -67,6 +85,24 @@ impl Frame {
         self.len == 0
     }
 }
+
+impl Default for Frame {
+    /// An empty frame.
+    fn default() -> Self {
+        Self {
+            len: 0,
+            bytes: [0; MAX_FRAME_BYTES],
+        }
+    }
+}
+
+impl PartialEq for Frame {
+    fn eq(&self, other: &Self) -> bool {
+        self.as_slice() == other.as_slice()
+    }
+}
+
+impl Eq for Frame {}
 
 impl AsRef<[u8]> for Frame {
     fn as_ref(&self) -> &[u8] {

@@ -96,6 +96,28 @@ fn rms(values: impl Iterator<Item = f64>) -> f64 {
     if n == 0 { 0.0 } else { (sum / n as f64).sqrt() }
 }
 
+/// The RMS of `pair(a[i], b[i])` over the shorter slice, summed in four lanes so that the
+/// compiler can vectorise the lag search's inner loop (one running sum is a dependency chain).
+fn rms_of_pairs(a: &[f64], b: &[f64], pair: &impl Fn(f64, f64) -> f64) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut lanes = [0.0; 4];
+    for (a, b) in a.chunks_exact(4).zip(b.chunks_exact(4)) {
+        for k in 0..4 {
+            let v = pair(a[k], b[k]);
+            lanes[k] += v * v;
+        }
+    }
+    let tail = n - n % 4;
+    let rest: f64 = a[tail..]
+        .iter()
+        .zip(&b[tail..])
+        .map(|(&a, &b)| pair(a, b).powi(2))
+        .sum();
+    let sum = (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]) + rest;
+    if n == 0 { 0.0 } else { (sum / n as f64).sqrt() }
+}
+
 impl TrackingSeries {
     /// Room for `n` samples.
     #[must_use]
@@ -119,11 +141,23 @@ impl TrackingSeries {
         self.contact.push(contact);
     }
 
-    /// The lag (samples) in `0..=max_lag` minimising the RMS of `pair(i, lag)` over
-    /// `max_lag..n`, and that RMS.
-    fn best_lag(n: usize, max_lag: usize, pair: impl Fn(usize, usize) -> f64) -> (usize, f64) {
+    /// The lag (samples) in `0..=max_lag` minimising the RMS of `pair(lagged[i − lag], x[i])`
+    /// over `i` in `max_lag..n`, and that RMS. Slices rather than indices, so that the inner
+    /// loop, which runs `n × max_lag` times per trial, has no bounds checks.
+    fn best_lag(
+        lagged: &[f64],
+        x: &[f64],
+        max_lag: usize,
+        pair: impl Fn(f64, f64) -> f64,
+    ) -> (usize, f64) {
+        let n = x.len().min(lagged.len());
+        let max_lag = max_lag.min(n);
+        let x = &x[max_lag..n];
         (0..=max_lag)
-            .map(|lag| (lag, rms((max_lag..n).map(|i| pair(i, lag)))))
+            .map(|lag| {
+                let lagged = &lagged[max_lag - lag..n - lag];
+                (lag, rms_of_pairs(lagged, x, &pair))
+            })
             .fold(
                 (0, f64::INFINITY),
                 |best, c| if c.1 < best.1 { c } else { best },
@@ -170,9 +204,11 @@ impl TrackingSeries {
         let max_lag = ((search_s / step_s) as usize).min(n / 2);
         // Compare every lag on the same samples (those at or after the largest lag).
         let (best_lag, aligned) =
-            Self::best_lag(n, max_lag, |i, lag| self.q_m[i - lag] - alpha * self.q_s[i]);
+            Self::best_lag(&self.q_m, &self.q_s, max_lag, |q_m, q_s| q_m - alpha * q_s);
         let (_, force_aligned) =
-            Self::best_lag(n, max_lag, |i, lag| self.f_m[i] + self.beta_f_s[i - lag]);
+            Self::best_lag(&self.beta_f_s, &self.f_m, max_lag, |beta_f_s, f_m| {
+                f_m + beta_f_s
+            });
         let slave_force_rms = rms(self.beta_f_s.iter().copied());
         let (lo, hi) = self
             .q_m

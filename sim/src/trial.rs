@@ -44,7 +44,7 @@ use protocol::deadband::{DeadbandEncoder, DeadbandError, DeadbandParams, Reconst
 use protocol::impair::ImpairmentProfile;
 use protocol::impaired::Impaired;
 use protocol::memory::MemoryLink;
-use protocol::{Expect, Frame, Heartbeat, Link, Message, Sample, decode_into};
+use protocol::{Expect, Frame, Heartbeat, Message, Sample, decode_into};
 use serde::{Deserialize, Serialize};
 
 use station_runtime::core::{PassivityConfig, StationCore};
@@ -275,21 +275,23 @@ pub enum SimError {
     },
 }
 
-/// One station with its side of the link and its receive buffer.
-struct Station<D, L> {
+/// One station with its side of the link and its receive and send buffers.
+struct Station<D> {
     core: StationCore<D>,
-    link: L,
+    link: Impaired<MemoryLink, ManualClock>,
     received: Message,
+    outgoing: Frame,
     delivered: u64,
     deadband: Option<DeadbandGate>,
     sent: u64,
 }
 
-impl<D: Device, L: Link> Station<D, L> {
-    /// Drains what arrived, keeps the newest sample, runs one period and sends its sample.
-    fn tick(&mut self, now_s: f64) -> station_runtime::core::PeriodOutput {
+impl<D: Device> Station<D> {
+    /// Takes what is due, keeps the newest sample, runs one period and returns it with the
+    /// frame to send, if the deadband lets one go.
+    fn tick(&mut self, now_s: f64) -> (station_runtime::core::PeriodOutput, Option<&Frame>) {
         let mut newest: Option<Sample> = None;
-        while let Ok(Some(frame)) = self.link.try_recv_sample() {
+        while let Some(frame) = self.link.take_due_sample() {
             if decode_into(frame.as_slice(), &Expect::ANY, &mut self.received).is_ok()
                 && let Message::Sample(s) = &self.received
             {
@@ -302,11 +304,13 @@ impl<D: Device, L: Link> Station<D, L> {
             .deadband
             .as_mut()
             .is_none_or(|gate| gate.should_send(&out.sample));
-        if send && let Ok(frame) = Frame::encode(1, &Message::Sample(out.sample)) {
-            let _ = self.link.send_sample(&frame);
-            self.sent += 1;
-        }
-        out
+        let sent = send
+            && self
+                .outgoing
+                .encode_in_place(1, &Message::Sample(out.sample))
+                .is_ok();
+        self.sent += u64::from(sent);
+        (out, sent.then_some(&self.outgoing))
     }
 }
 
@@ -486,6 +490,7 @@ pub fn run_traced(
         core: master_core,
         link: Impaired::new(a, clock.clone(), profile(trial.seed))?,
         received: empty_message(),
+        outgoing: Frame::default(),
         delivered: 0,
         deadband: trial.deadband.map(|d| d.gate()).transpose()?,
         sent: 0,
@@ -494,6 +499,7 @@ pub fn run_traced(
         core: slave_core,
         link: Impaired::new(b, clock.clone(), profile(trial.seed.wrapping_add(1)))?,
         received: empty_message(),
+        outgoing: Frame::default(),
         delivered: 0,
         deadband: trial.deadband.map(|d| d.gate()).transpose()?,
         sent: 0,
@@ -517,12 +523,21 @@ pub fn run_traced(
     let mut released_at_m: Option<f64> = None;
     let mut release_excursion_m: Option<f64> = None;
     for (now_s, who) in schedule.events(nominal_steps, dt) {
-        clock.set_ns((now_s * 1e9).round() as u64);
+        let now_ns = (now_s * 1e9).round() as u64;
+        clock.set_ns(now_ns);
+        // A sent frame enters its receiver's network model now: the delay runs from the send.
         if who == Ticks::Master {
-            last_master = Some(master.tick(now_s));
+            let (m, frame) = master.tick(now_s);
+            if let Some(frame) = frame {
+                slave.link.accept_sample(frame);
+            }
+            last_master = Some(m);
             continue;
         }
-        let s = slave.tick(now_s);
+        let (s, frame) = slave.tick(now_s);
+        if let Some(frame) = frame {
+            master.link.accept_sample(frame);
+        }
         // A period of the pair: the master's newest and this one of the slave.
         let Some(m) = last_master else { continue };
         steps += 1;
@@ -572,7 +587,6 @@ pub fn run_traced(
         // a live trial. On nominal periods that is every tenth; on replayed ones a late or
         // missed period holds the last value, and the series keeps the time axis the lag
         // search assumes (counting periods compressed it wherever the live loop missed some).
-        let now_ns = (now_s * 1e9).round() as u64;
         let values = [
             q_m,
             q_s,
