@@ -103,6 +103,74 @@ impl ImpedanceModel {
     }
 }
 
+/// A changing model rendered passively at a device: the energy-tank layer of Franken et al.'s
+/// two-layer teleoperation (IEEE T-RO 27(4), 2011), applied to the model's conservative part.
+///
+/// A fixed spring returns what was pushed into it. A model that keeps changing does not: each
+/// update moves the spring's rest (`c`) or changes `K`, and the force where the device is can
+/// then push it with energy nobody put in. Mitra & Niemeyer (2008, §4) name this as
+/// model-mediated teleoperation's hazard. It is what an unheld `mmt` master over a satellite
+/// link showed: a model still adapting out of contact pushed it several millimetres
+/// (`docs/model-mediated.md`).
+///
+/// The tank holds the energy the device has put into the model's spring part,
+/// `∫ (c + K q) q̇ dt`. The tank is never negative and never more than the current spring
+/// stores where the device is, `(c + K q)²/(2K)`. Where a period's spring force would take more
+/// than the tank holds, the force is scaled down so that the tank empties exactly. The damping
+/// part, `D q̇` with `D ≥ 0`, only takes energy and is rendered as it is. For a fixed model the
+/// tank follows the spring's own energy and nothing is scaled. A constant force (`K = 0`) can
+/// push the device back to where it first pushed against it, and no further.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PassiveRendering {
+    stored_j: f64,
+}
+
+impl PassiveRendering {
+    /// The force to render at `position_m` moving at `velocity_m_s` for the next `period_s`
+    /// (N, positive against positive motion, as [`ImpedanceModel::force_n`]), the tank's
+    /// energy accounted for it.
+    pub fn force_n(
+        &mut self,
+        model: &ImpedanceModel,
+        position_m: f64,
+        velocity_m_s: f64,
+        period_s: f64,
+    ) -> f64 {
+        let spring_n = model.force_at_origin_n + model.stiffness_n_per_m * position_m;
+        let damping_n = model.damping_n_s_per_m * velocity_m_s;
+        let taken_j = spring_n * velocity_m_s * period_s;
+        let (spring_n, stored_j) = if self.stored_j + taken_j >= 0.0 {
+            (spring_n, self.stored_j + taken_j)
+        } else {
+            // The spring would give more than the tank holds: it gives exactly that.
+            (spring_n * (self.stored_j / -taken_j), 0.0)
+        };
+        let ceiling_j = if model.stiffness_n_per_m > 0.0 {
+            let at_device_n = model.force_at_origin_n + model.stiffness_n_per_m * position_m;
+            at_device_n * at_device_n / (2.0 * model.stiffness_n_per_m)
+        } else {
+            f64::INFINITY
+        };
+        self.stored_j = if stored_j.is_finite() {
+            stored_j.clamp(0.0, ceiling_j)
+        } else {
+            0.0
+        };
+        spring_n + damping_n
+    }
+
+    /// The energy in the tank (J).
+    #[must_use]
+    pub fn stored_j(&self) -> f64 {
+        self.stored_j
+    }
+
+    /// Empties the tank: a new session or alignment starts with nothing stored.
+    pub fn reset(&mut self) {
+        self.stored_j = 0.0;
+    }
+}
+
 /// The identifier's parameters.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -254,6 +322,84 @@ mod tests {
             "{m:?}"
         );
         assert!(m.force_n(0.002, 0.0) > 0.2, "{m:?}");
+    }
+
+    /// An unheld master (0.5 kg, Table 4.3's limp damping of 10 N·s/m) on a rendered model,
+    /// from `q0` at rest, semi-implicit Euler at 10 kHz; the model may change each period.
+    /// Returns the farthest it got from `q0` and the energy the rendering gave it (J).
+    fn released_on(
+        q0: f64,
+        seconds: f64,
+        mut model_at: impl FnMut(f64) -> ImpedanceModel,
+    ) -> (f64, f64) {
+        let (dt, mass_kg, damping) = (1e-4, 0.5, 10.0);
+        let (mut q, mut v, mut far, mut given) = (q0, 0.0_f64, 0.0_f64, 0.0);
+        let mut rendering = PassiveRendering::default();
+        for i in 0..(seconds / dt) as u32 {
+            let f = rendering.force_n(&model_at(f64::from(i) * dt), q, v, dt);
+            v -= (f + damping * v) / mass_kg * dt;
+            given -= f * v * dt;
+            q += v * dt;
+            far = far.max((q - q0).abs());
+        }
+        (far, given)
+    }
+
+    #[test]
+    fn a_fixed_spring_is_rendered_as_it_is_and_a_constant_push_is_not() {
+        // Pressed 1 mm into a fixed 500 N/m spring and let go: the tank was empty, so the
+        // spring cannot push (its energy was never put in through this rendering).
+        let spring = ImpedanceModel {
+            stiffness_n_per_m: 500.0,
+            damping_n_s_per_m: 0.0,
+            force_at_origin_n: -0.5, // rest at 1 mm, the device at 2 mm
+        };
+        // What it gains is the one period of force from rest before the tank sees it move
+        // (f²T²/2m, 2.5 nJ here), which its damping takes: a few µm.
+        let (far, given) = released_on(0.002, 1.0, |_| spring);
+        assert!(far < 1e-5 && given < 1e-8, "{far} m, {given} J");
+        // A device that reaches the spring's rest moving at 20 mm/s oscillates about it as on
+        // the spring itself (amplitude v/ω = 0.63 mm), for 3 s (15 periods): the rendering
+        // changes nothing of a fixed model but the discretisation's crumbs.
+        let mut rendering = PassiveRendering::default();
+        let (mut q, mut v) = (0.001_f64, 0.02_f64);
+        let amplitude = 0.02 / (500.0_f64 / 0.5).sqrt();
+        let (mut q_min, mut q_max) = (f64::INFINITY, f64::NEG_INFINITY);
+        for i in 0..30_000 {
+            let f = rendering.force_n(&spring, q, v, 1e-4);
+            v -= f / 0.5 * 1e-4;
+            q += v * 1e-4;
+            if i >= 25_000 {
+                q_min = q_min.min(q);
+                q_max = q_max.max(q);
+            }
+        }
+        for swing in [q_max - 0.001, 0.001 - q_min] {
+            assert!(
+                (swing / amplitude - 1.0).abs() < 0.02,
+                "{swing} vs {amplitude}"
+            );
+        }
+        // A constant 50 mN push on an unheld 0.5 kg device (a model out of contact with
+        // `K = 0` and `c` its fit's residual): without the tank it would run 5 cm in 1 s.
+        let constant = ImpedanceModel {
+            force_at_origin_n: -0.05,
+            ..ImpedanceModel::NONE
+        };
+        let (far, given) = released_on(0.0, 1.0, |_| constant);
+        assert!(far < 1e-6 && given < 1e-10, "{far} m, {given} J");
+    }
+
+    #[test]
+    fn a_spring_whose_rest_moves_cannot_push_the_device_along() {
+        // The rest point moves away at 5 mm/s with 2 kN/m, dragging a naive rendering's
+        // device: with the tank it stays where it was let go.
+        let (far, given) = released_on(0.0, 1.0, |t| ImpedanceModel {
+            stiffness_n_per_m: 2_000.0,
+            damping_n_s_per_m: 0.0,
+            force_at_origin_n: 2_000.0 * 0.005 * t,
+        });
+        assert!(far < 1e-5 && given < 1e-9, "{far} m, {given} J");
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! Model-mediated teleoperation in whole trials (`docs/model-mediated.md`): stable on the
 //! satellite link where the 4-channel law is not, nothing on its network two-port, and an
-//! unheld master that stays near where the hand let it go at 139 ms of round trip.
+//! unheld master that stays near where the hand let it go at 139 and 632 ms of round trip.
 
 use sim::scenario::Scenario;
 use sim::trial::{TrialMetrics, run};
@@ -52,20 +52,35 @@ fn mmt_holds_the_satellite_link_where_the_four_channel_law_does_not() {
 }
 
 #[test]
-fn an_unheld_mmt_master_stays_within_twice_the_travel_at_139_ms() {
-    // The hand lets go at 3.52 s, with the forceps closed on the hard block; the commanded
-    // travel is 0.6 mm.
-    for operator in ["table-4.3", "grip-firm", "grip-relaxed"] {
+fn an_unheld_mmt_master_stays_within_twice_the_travel_at_139_and_632_ms() {
+    // The hand lets go at 3.52 s, with the forceps closed on the object; the commanded travel
+    // is 0.6 mm. Over the satellite, before the master's energy tank, the model still adapting
+    // out of contact pushed the unheld master 3.4 mm with Table 4.3's operator on the hard
+    // block and with the relaxed hand on the soft gel (`docs/model-mediated.md`).
+    for (object, operator, profile) in [
+        ("hard", "table-4.3", "toumai-transcontinental"),
+        ("hard", "grip-firm", "toumai-transcontinental"),
+        ("hard", "grip-relaxed", "toumai-transcontinental"),
+        ("hard", "table-4.3", "toumai-satellite"),
+        ("soft", "grip-firm", "toumai-satellite"),
+        ("soft", "grip-relaxed", "toumai-satellite"),
+    ] {
         let m = trial(
             "forceps",
-            "hard",
+            object,
             &format!("{operator},release=3.52"),
-            "toumai-transcontinental",
+            profile,
             "mmt",
         );
         let swing_m = m.release_excursion_m.unwrap();
-        eprintln!("{operator}: swing {:.2} mm", swing_m * 1e3);
-        assert!(m.stable, "{operator}: {m:?}");
-        assert!(swing_m <= 2.0 * 0.6e-3, "{operator}: {m:?}");
+        eprintln!(
+            "{object} {operator} {profile}: swing {:.2} mm",
+            swing_m * 1e3
+        );
+        assert!(m.stable, "{object} {operator} {profile}: {m:?}");
+        assert!(
+            swing_m <= 2.0 * 0.6e-3,
+            "{object} {operator} {profile}: {m:?}"
+        );
     }
 }

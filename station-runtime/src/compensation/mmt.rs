@@ -26,13 +26,16 @@
 //! against the slave's coupling work as if they were the two ends of one channel counts the
 //! delay's phase shift between them as generated energy, which trips the supervisor's
 //! instability check in stable trials (`docs/model-mediated.md` has the measured case). The
-//! energy a *changing* model can inject (Mitra & Niemeyer 2008, §4) is not observed; the
-//! supervisor's force, velocity and position limits still apply.
+//! energy a *changing* model can inject (Mitra & Niemeyer 2008, §4) is bounded at the master
+//! instead: it renders the model through an energy tank ([`PassiveRendering`], Franken et al.
+//! 2011), so that the model's spring returns no more than the master put into it.
 
 use control_core::DesignError;
 use control_core::bilateral::{Role, Scaling};
 use control_core::error::positive;
-use control_core::impedance_model::{IdentifierParams, ImpedanceIdentifier, ImpedanceModel};
+use control_core::impedance_model::{
+    IdentifierParams, ImpedanceIdentifier, ImpedanceModel, PassiveRendering,
+};
 use protocol::{EnvironmentModel, MethodPayload, Sample};
 use serde::{Deserialize, Serialize};
 
@@ -96,6 +99,10 @@ pub struct State {
     /// Where the slave is and how fast it moves (m, m/s): the point the offered model is made
     /// passive about.
     operating_point: (f64, f64),
+    /// The master's energy tank on the rendered model.
+    rendering: PassiveRendering,
+    /// The control period (s).
+    period_s: f64,
 }
 
 /// This station's end.
@@ -117,6 +124,8 @@ pub fn build(params: &Params, context: &BuildContext) -> Result<State, DesignErr
         identifier,
         align_offset_m: None,
         operating_point: (0.0, 0.0),
+        rendering: PassiveRendering::default(),
+        period_s: context.period.as_secs(),
     })
 }
 
@@ -130,15 +139,21 @@ fn received_model(sample: &Sample) -> Option<ImpedanceModel> {
 }
 
 impl State {
-    /// The master's end: the received model rendered at the master's position.
-    fn master(stage: &LawStage<'_>, scaling: Scaling) -> f64 {
+    /// The master's end: the received model, ramped in, rendered at the master's position
+    /// through the energy tank.
+    fn master(&mut self, stage: &LawStage<'_>, scaling: Scaling) -> f64 {
         let q_m = stage.local.position_m[0] / scaling.alpha;
         let v_m = stage.local.velocity_m_s[0] / scaling.alpha;
         let model = stage
             .remote
             .and_then(received_model)
             .unwrap_or(ImpedanceModel::NONE);
-        let force_n = model.force_n(q_m, v_m) * stage.ramp;
+        let ramped = ImpedanceModel {
+            stiffness_n_per_m: model.stiffness_n_per_m * stage.ramp,
+            damping_n_s_per_m: model.damping_n_s_per_m * stage.ramp,
+            force_at_origin_n: model.force_at_origin_n * stage.ramp,
+        };
+        let force_n = self.rendering.force_n(&ramped, q_m, v_m, self.period_s);
         let kf = stage.law.gains().kf_m_s2_per_n[0];
         kf * (stage.local.force_n[0] - scaling.beta * force_n)
             - stage.hold.master_damping_per_s * stage.local.velocity_m_s[0]
@@ -166,7 +181,7 @@ impl DelayCompensation for State {
     fn law(&mut self, stage: &LawStage<'_>) -> LawChoice {
         let scaling = stage.law.scaling();
         LawChoice::Replaced(match self.role {
-            Role::Master => Self::master(stage, scaling),
+            Role::Master => self.master(stage, scaling),
             Role::Slave => self.slave(stage, scaling),
         })
     }
@@ -184,15 +199,18 @@ impl DelayCompensation for State {
         })
     }
 
-    /// The slave's servo restarts from where it is; the object stays identified.
+    /// The slave's servo restarts from where it is, the master's tank empty; the object stays
+    /// identified.
     fn on_alignment(&mut self) {
         self.align_offset_m = None;
+        self.rendering.reset();
     }
 
     /// A new peer may hold another object.
     fn begin_session(&mut self) {
         self.align_offset_m = None;
         self.identifier.reset();
+        self.rendering.reset();
     }
 
     fn outgoing(&mut self, _slave_reference_m_s2: Option<f64>, _seq: &mut u32) -> Outgoing {
