@@ -1,7 +1,8 @@
 //! `telehaptic-sim`'s virtual-time trial: the master's and the slave's [`StationCore`]s — the
-//! same code the live stations run — exchanging encoded samples over an in-memory link with
-//! [`Impaired`] on each receiving side, driven by one [`ManualClock`]. Deterministic for a seed,
-//! and far faster than real time (no sleeping, no threads).
+//! same code the live stations run — exchanging encoded samples, each frame handed to the
+//! receiving side's [`Impaired`] as it is sent (the delay runs from the send, as a relay's does),
+//! driven by one [`ManualClock`]. Deterministic for a seed, and far faster than real time (no
+//! sleeping, no threads).
 //!
 //! Its tracking metrics are [`crate::metrics`]'s. A trial is `stable` when no station faulted,
 //! every number stayed finite, the tracking error did not grow (the metrics' growth test) and
