@@ -579,11 +579,11 @@ mod tests {
 
     #[test]
     fn one_rk4_step_a_period_resolves_the_fastest_mode_of_the_slaves_plant() {
-        // `crate::rig::PLANT_SUBSTEPS`'s rationale: |λ h| small where RK4 is accurate, for
+        // `crate::simulated_actuator::PLANT_SUBSTEPS`'s rationale: |λ h| small where RK4 is accurate, for
         // both instruments, free and on the hard block, at the identification temperature and
         // in oil at 0 °C (twice as viscous: the tube's flow is the fastest mode).
-        let h =
-            control_core::SamplePeriod::THESIS.as_secs() / f64::from(crate::rig::PLANT_SUBSTEPS);
+        let h = control_core::SamplePeriod::THESIS.as_secs()
+            / f64::from(crate::simulated_actuator::PLANT_SUBSTEPS);
         let hard = crate::environment::KelvinVoigt::hard_block(0.0);
         for transmission in [EhtsTransmission::PALPATION_PROBE, EhtsTransmission::FORCEPS] {
             for (celsius, bound) in [(20.0, 0.15), (0.0, 0.3)] {

@@ -525,7 +525,7 @@ pub struct TipAngleErrors {
 
 /// Table 4.3's slave VCM pushing `transmission`'s input syringe as `model`, with the friction
 /// the model puts on the input (so static friction sticks exactly), at the thesis's 0.1 ms
-/// with [`crate::rig::PLANT_SUBSTEPS`] sub-steps.
+/// with [`crate::simulated_actuator::PLANT_SUBSTEPS`] sub-steps.
 pub(crate) fn slave_vcm_driving(
     transmission: &control_core::ehts::EhtsTransmission,
     model: &crate::ehts_line::EhtsModel,
@@ -541,7 +541,7 @@ pub(crate) fn slave_vcm_driving(
         params,
         sensor,
         SamplePeriod::THESIS,
-        crate::rig::PLANT_SUBSTEPS,
+        crate::simulated_actuator::PLANT_SUBSTEPS,
         start_m,
     )
 }

@@ -24,7 +24,7 @@ use crate::ehts_load::InstrumentLoad;
 use crate::environment::{
     Environment, FreeSpace, KelvinVoigt, OperatorHand, OperatorMotion, VirtualOperator,
 };
-use crate::simulated_actuator::{SensorNoise, SensorParams, SimulatedActuator};
+use crate::simulated_actuator::{PLANT_SUBSTEPS, SensorNoise, SensorParams, SimulatedActuator};
 
 /// What the instrument's tip meets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -140,20 +140,6 @@ pub struct RigMetrics {
     /// `M_m R₀₀ Q̈_diff` (N): the interference the operator feels (§3.1.3).
     pub master_interference_force_rms_n: f64,
 }
-
-/// RK4 sub-steps per 0.1 ms control period for the rig's plants: the master motor with the
-/// operator's hand, and the slave VCM with the EHTS line ([`crate::experiment`]'s chapter-4
-/// experiments use the same slave).
-///
-/// Two. Stiffness does not ask for more: the fastest mode of either plant is the line's tube
-/// flow, whose rate is about `R/I`, the laminar resistance over the oil column's inertance,
-/// 1 000 s⁻¹ (a test in [`crate::ehts_line`] computes it from the linearised line and guards
-/// it). At 50 µs `|λ h|` is about 0.05, where RK4's local error, of order `|λh|⁵/120`, is
-/// nothing. What sub-steps buy is the resolution of stick–slip and contact events. One sub-step
-/// was tried and refused: with the relaxed hand at 19–25 ms one way, `wave` tripped the
-/// instability check at one sub-step and at none of 2, 5, 10 or 20. `docs/performance.md`
-/// (2026-12-18, late) has that study and the full matrix against 20 sub-steps.
-pub const PLANT_SUBSTEPS: u32 = 2;
 
 /// A contact is counted when the tip force exceeds this (N).
 const CONTACT_THRESHOLD_N: f64 = 1.0e-3;

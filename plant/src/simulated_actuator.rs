@@ -19,6 +19,20 @@ use serde::{Deserialize, Serialize};
 
 use crate::environment::Environment;
 
+/// RK4 sub-steps per 0.1 ms control period for the bilateral rig's plants ([`crate::rig`]): the
+/// master motor with the operator's hand, and the slave VCM with the EHTS line (the chapter-4
+/// experiments of [`crate::experiment`] use the same slave).
+///
+/// Two. Stiffness does not ask for more: the fastest mode of either plant is the line's tube
+/// flow, whose rate is about `R/I`, the laminar resistance over the oil column's inertance,
+/// 1 000 s⁻¹ (a test in [`crate::ehts_line`] computes it from the linearised line and guards
+/// it). At 50 µs `|λ h|` is about 0.05, where RK4's local error, of order `|λh|⁵/120`, is
+/// nothing. What sub-steps buy is the resolution of stick–slip and contact events. One sub-step
+/// was tried and refused: with the relaxed hand at 19–25 ms one way, `wave` tripped the
+/// instability check at one sub-step and at none of 2, 5, 10 or 20. `docs/performance.md`
+/// (2026-12-18, late) has that study and the full matrix against 20 sub-steps.
+pub const PLANT_SUBSTEPS: u32 = 2;
+
 /// Additive sensor noise on the encoder reading.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
